@@ -1,0 +1,53 @@
+# `meson test` runs everything. GRID tests read $CHMM_GRID_DIR or ../shared/data/grid-s1 beside the
+# checkout; without it they skip with a message, except under CI=true where its absence fails.
+gtest_dep = dependency('gtest', main : false, required : get_option('tests'))
+gstcheck_dep = dependency('gstreamer-check-1.0', version : gst_req, required : get_option('tests'))
+gstapp_check_dep = gstapp_dep
+
+test_util = static_library('chmm-testutil', files('testutil.cc'),
+  dependencies : [gtest_dep, libchmm_dep])
+test_util_dep = declare_dependency(link_with : test_util,
+  include_directories : include_directories('.'),
+  dependencies : [gtest_dep, libchmm_dep])
+
+base_env = environment()
+base_env.set('CHMM_SOURCE_DIR', meson.project_source_root())
+base_env.set('CHMM_BUILD_DIR', meson.project_build_root())
+base_env.set('CHMM_DEFAULT_GRID_DIR', default_grid_dir)
+base_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-system.bin')
+
+# Element tests see only the plugin built here: no system plugins, a private registry.
+gst_env = environment()
+gst_env.set('CHMM_SOURCE_DIR', meson.project_source_root())
+gst_env.set('CHMM_DEFAULT_GRID_DIR', default_grid_dir)
+gst_env.set('GST_PLUGIN_SYSTEM_PATH_1_0', '')
+gst_env.set('GST_PLUGIN_PATH_1_0', plugin_build_dir)
+gst_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-build.bin')
+
+# Pure libchmm tests.
+foreach t : ['mfcc', 'htk', 'alignment']
+  exe = executable('test-' + t, files('test_' + t + '.cc'),
+    dependencies : [test_util_dep, dependency('gtest', main : true)])
+  test(t, exe, env : base_env, protocol : 'gtest', timeout : 120)
+endforeach
+
+# Tests that decode real files (GRID, generated media) through the system's GStreamer plugins.
+foreach t : ['corpus', 'chmm_features']
+  exe = executable('test-' + t, files('test_' + t + '.cc'),
+    dependencies : [test_util_dep, chmm_media_dep, dependency('gtest', main : true)],
+    cpp_args : ['-DCHMM_FEATURES_EXE="' + chmm_features.full_path() + '"'])
+  test(t, exe, env : base_env, protocol : 'gtest', timeout : 300, depends : [chmm_features])
+endforeach
+
+# Element tests: GstHarness inside GoogleTest, with gst_test_main.cc's main (gst_init, and a GLib
+# CRITICAL or WARNING fails the test) and only this build's plugin (gst_env).
+gst_test_lib = static_library('chmm-gsttest', files('gst_test_main.cc'),
+  dependencies : [gtest_dep, gst_dep, gstcheck_dep])
+gst_test_dep = declare_dependency(link_with : gst_test_lib,
+  include_directories : include_directories('.'),
+  dependencies : [gtest_dep, gst_dep, gstcheck_dep])
+
+exe = executable('test-mfccextract', files('test_mfccextract.cc'),
+  dependencies : [gst_test_dep, gstaudio_dep, libchmm_dep],
+  cpp_args : ['-DCHMM_PLUGIN_BUILD_DIR="' + plugin_build_dir + '"'])
+test('mfccextract', exe, env : gst_env, protocol : 'gtest', timeout : 120, depends : [chmm_plugin])
