@@ -32,6 +32,7 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.normpath(os.path.join(HERE, "..", ".."))
+sys.dont_write_bytecode = True  # keep the source tree clean
 sys.path.insert(0, HERE)
 import htk_mfcc  # noqa: E402
 
@@ -219,7 +220,7 @@ def main() -> int:
                       "mae_frac": frac, "max_abs_err": float(np.max(np.abs(r - c))), "ok": bool(ok)})
         if j in (13, 26):
             print("-" * 66)
-        print(f"{name:>5} {corr:10.6f} {mae:11.4g} {std:10.4g} {frac:9.4%} "
+        print(f"{name:>5} {corr:10.6f} {mae:11.4g} {std:10.4g} {frac:9.2e} "
               f"{coefs[-1]['max_abs_err']:10.4g}  {'yes' if ok else 'NO'}")
 
     max_fdiff = max(abs(f["frame_diff"]) for f in files)
@@ -236,7 +237,7 @@ def main() -> int:
         print(f"note: runs that timed out (killed, retried): gst-launch-1.0 {RETRIES['decode']}, "
               f"{os.path.basename(exe)} {RETRIES['features']}")
     print(f"SUMMARY {'PASS' if ok else 'FAIL'}: {len(files)}/{len(ids)} files, {R.shape[0]} frames; "
-          f"min corr {min_corr:.6f} ({worst_corr}), max MAE/std {max_frac:.4%} ({worst_frac}); "
+          f"min corr {min_corr:.6f} ({worst_corr}), max MAE/std {max_frac:.3g} ({worst_frac}); "
           f"max |frame diff| {max_fdiff} (limits: corr > {CORR_MIN}, MAE/std < {MAE_FRAC_MAX:.0%}, "
           f"frames within {FRAME_DIFF_MAX})")
 
