@@ -136,13 +136,20 @@ void Run(const std::string& path, Kind kind, const std::string& caps_str, OnSamp
     throw std::runtime_error(path + ": cannot start decoding");
   }
   GstAppSink* app = GST_APP_SINK(sink);
+  // A decoder that stops producing without an error or EOS must not hang the caller.
+  constexpr gint64 kStallUs = 30 * G_USEC_PER_SEC;
+  gint64 last_progress = g_get_monotonic_time();
   while (true) {
     GstSample* sample = gst_app_sink_try_pull_sample(app, 100 * GST_MSECOND);
     if (!sample) {
       check_bus(0);
       if (gst_app_sink_is_eos(app)) break;
+      if (g_get_monotonic_time() - last_progress > kStallUs) {
+        throw std::runtime_error(path + ": decoding stalled (no data for 30 s)");
+      }
       continue;
     }
+    last_progress = g_get_monotonic_time();
     bool go_on = true;
     try {
       go_on = on_sample(sample);

@@ -51,3 +51,11 @@ exe = executable('test-mfccextract', files('test_mfccextract.cc'),
   dependencies : [gst_test_dep, gstaudio_dep, libchmm_dep],
   cpp_args : ['-DCHMM_PLUGIN_BUILD_DIR="' + plugin_build_dir + '"'])
 test('mfccextract', exe, env : gst_env, protocol : 'gtest', timeout : 120, depends : [chmm_plugin])
+
+# chmm-features against the independent numpy implementation of the HTK definitions, on GRID's test
+# split (the issue's acceptance figures: correlation > 0.995, MAE < 5 % of std, frames within 2).
+python3_prog = find_program('/usr/bin/python3', 'python3')
+test('mfcc_reference', python3_prog,
+  args : [files('reference/compare_mfcc.py'), '--data', 'auto', '--list', 'test.txt', '--limit', '20',
+          '--features-exe', chmm_features.full_path()],
+  env : base_env, depends : [chmm_features], timeout : 600)

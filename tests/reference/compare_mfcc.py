@@ -134,7 +134,9 @@ def pearson(a: np.ndarray, b: np.ndarray) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[1],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", required=True, help="corpus folder (video/*.mkv or s1/*.mpg)")
+    ap.add_argument("--data", required=True,
+                    help="corpus folder (video/*.mkv or s1/*.mpg); 'auto' = $CHMM_GRID_DIR, else "
+                         "$CHMM_DEFAULT_GRID_DIR, and a missing folder skips (exit 77) unless CI=true")
     ap.add_argument("--list", required=True, help="id list; relative names also tried in DATA/splits/")
     ap.add_argument("--features-exe", default="build/tools/chmm-features",
                     help="C++ tool: EXE IN OUT.htk (default: %(default)s, relative to cwd or repo)")
@@ -142,6 +144,13 @@ def main() -> int:
     ap.add_argument("--json", help="write the figures to this JSON file")
     args = ap.parse_args()
 
+    if args.data == "auto":
+        args.data = os.environ.get("CHMM_GRID_DIR") or os.environ.get("CHMM_DEFAULT_GRID_DIR", "")
+        if not os.path.isdir(args.data):
+            if os.environ.get("CI") == "true":
+                die(f"GRID data not found at '{args.data}' (required under CI=true)")
+            print(f"SKIP: GRID data not found at '{args.data}': set CHMM_GRID_DIR")
+            return 77
     if not os.path.isdir(args.data):
         die(f"data folder not found: {args.data}")
     lst = resolve_list(args.data, args.list)
