@@ -200,7 +200,14 @@ void ForEachVideoFrame(const std::string& path, const std::function<bool(const V
     }
     frame.width = GST_VIDEO_FRAME_WIDTH(&vf);
     frame.height = GST_VIDEO_FRAME_HEIGHT(&vf);
-    frame.pts_ns = GST_BUFFER_PTS_IS_VALID(buf) ? static_cast<int64_t>(GST_BUFFER_PTS(buf)) : -1;
+    // Stream time, so a container whose timestamps start late (MPEG-PS) still starts at 0.
+    frame.pts_ns = -1;
+    if (GST_BUFFER_PTS_IS_VALID(buf)) {
+      const GstSegment* seg = gst_sample_get_segment(sample);
+      const GstClockTime st =
+          seg ? gst_segment_to_stream_time(seg, GST_FORMAT_TIME, GST_BUFFER_PTS(buf)) : GST_BUFFER_PTS(buf);
+      frame.pts_ns = GST_CLOCK_TIME_IS_VALID(st) ? static_cast<int64_t>(st) : -1;
+    }
     frame.duration_ns =
         GST_BUFFER_DURATION_IS_VALID(buf) ? static_cast<int64_t>(GST_BUFFER_DURATION(buf)) : -1;
     const int row = frame.width * 3;

@@ -159,3 +159,60 @@ TEST(Media, BadFilesGiveOneLineErrorsNamingThem) {
 
 }  // namespace
 }  // namespace chmm
+
+namespace chmm {
+namespace {
+
+// GRID's own files are MPEG-1 video with MP2 audio at 44.1 kHz stereo in an MPEG program stream.
+// Make one from a shared sentence and check that the reader decodes it to the same speech.
+TEST(Media, OfficialMpegProgramStreamDecodes) {
+  CHMM_REQUIRE_GRID(dir);
+  const Corpus c(dir);
+  const std::string mpg = test::TempDir() + "/bbaf2n.mpg";
+  const std::string cmd =
+      "gst-launch-1.0 -q filesrc location='" + c.MediaPath("bbaf2n") +
+      "' ! matroskademux name=d d.video_0 ! queue ! h264parse ! avdec_h264 ! videoconvert ! "
+      "video/x-raw,format=I420 ! mpeg2enc format=0 ! mpegvideoparse ! avmux_mpeg name=m ! filesink location='" +
+      mpg + "' d.audio_0 ! queue ! flacparse ! flacdec ! audioconvert ! audioresample ! "
+      "audio/x-raw,rate=44100,channels=2 ! avenc_mp2 ! mpegaudioparse ! m. >/dev/null 2>&1";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+
+  const std::vector<float> ref = media::DecodeAudio(c.MediaPath("bbaf2n"));
+  const std::vector<float> got = media::DecodeAudio(mpg);
+  // The same 3 s of speech, within the MP2 codec's frame padding.
+  ASSERT_NEAR(double(got.size()), double(ref.size()), 1600.0);
+  int64_t nr = 0, ng = 0;
+  const std::vector<float> fr = ComputeMfcc(MfccOptions(), ref.data(), ref.size(), &nr);
+  const std::vector<float> fg = ComputeMfcc(MfccOptions(), got.data(), got.size(), &ng);
+  // MP2's synthesis filterbank delays the sound by about 12 ms (one frame), which GStreamer's decoder
+  // keeps; look for the best lag within two frames.
+  for (int d : {0, 1, 12}) {  // c1, c2, E
+    double best = -1.0;
+    int best_lag = 0;
+    for (int lag = -2; lag <= 2; ++lag) {
+      double sa = 0, sb = 0, saa = 0, sbb = 0, sab = 0;
+      int64_t n = 0;
+      for (int64_t t = 2; t + 2 < std::min(nr, ng); ++t, ++n) {
+        const double a = fr[t * 39 + d], b = fg[(t + lag) * 39 + d];
+        sa += a, sb += b, saa += a * a, sbb += b * b, sab += a * b;
+      }
+      const double corr = (sab - sa * sb / n) / std::sqrt((saa - sa * sa / n) * (sbb - sb * sb / n));
+      if (corr > best) best = corr, best_lag = lag;
+    }
+    EXPECT_GT(best, 0.95) << "coefficient " << d << " at lag " << best_lag;
+    EXPECT_LE(std::abs(best_lag), 1) << "coefficient " << d;
+  }
+  int frames = 0;
+  media::ForEachVideoFrame(mpg, [&](const media::VideoFrame& f) {
+    EXPECT_EQ(f.width, 360);
+    EXPECT_EQ(f.height, 288);
+    // MPEG timestamps are 90 kHz ticks: exact to one tick (11.1 us).
+    EXPECT_NEAR(double(f.pts_ns), frames * 40e6, 11200.0) << "frame " << frames;
+    ++frames;
+    return true;
+  });
+  EXPECT_GE(frames, 74);
+}
+
+}  // namespace
+}  // namespace chmm
