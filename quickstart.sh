@@ -63,7 +63,8 @@ demo() {
   "$BUILD/tools/chmm-features" "$media" "$out"
   say "the same sentence through the mfccextract element"
   GST_PLUGIN_PATH="$PWD/$BUILD/plugins" gst-launch-1.0 -q filesrc location="$media" ! decodebin ! \
-    audioconvert ! audioresample ! mfccextract ! fakesink
+    audioconvert ! audioresample ! mfccextract ! filesink location="out/$id.f32"
+  echo "out/$id.f32: $(( $(stat -c %s "out/$id.f32") / (39 * 4) )) frames of 39 floats from mfccextract"
   echo "Features made from the GRID corpus (Cooke et al. 2006, CC BY 4.0, doi:10.5281/zenodo.3625687)."
   echo "$PWD/$out"
 }
