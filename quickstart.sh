@@ -62,7 +62,7 @@ demo() {
   say "MFCC_E_D_A features of GRID sentence $id"
   "$BUILD/tools/chmm-features" "$media" "$out"
   say "the same sentence through the mfccextract element"
-  GST_PLUGIN_PATH="$PWD/$BUILD/plugins" gst-launch-1.0 -q filesrc location="$media" ! decodebin ! \
+  GST_PLUGIN_PATH="$PWD/$BUILD/plugins" gst-launch-1.0 -q filesrc location="$media" ! decodebin3 ! \
     audioconvert ! audioresample ! mfccextract ! filesink location="out/$id.f32"
   echo "out/$id.f32: $(( $(stat -c %s "out/$id.f32") / (39 * 4) )) frames of 39 floats from mfccextract"
   echo "Features made from the GRID corpus (Cooke et al. 2006, CC BY 4.0, doi:10.5281/zenodo.3625687)."

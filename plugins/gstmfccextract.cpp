@@ -39,7 +39,7 @@
  *
  * ## Example launch line
  * |[
- * gst-launch-1.0 filesrc location=sentence.mkv ! decodebin ! audioconvert ! audioresample ! mfccextract ! fakesink
+ * gst-launch-1.0 filesrc location=sentence.mkv ! decodebin3 ! audioconvert ! audioresample ! mfccextract ! fakesink
  * ]| Computes the features of the sound track of sentence.mkv and throws them away.
  */
 // clang-format on

@@ -111,7 +111,7 @@ def run_retrying(cmd, out: str, what: str, key: str) -> None:
 
 
 def decode_wav(media: str, wav: str) -> None:
-    cmd = ["gst-launch-1.0", "-q", "filesrc", f"location={media}", "!", "decodebin", "!",
+    cmd = ["gst-launch-1.0", "-q", "filesrc", f"location={media}", "!", "decodebin3", "!",
            "audioconvert", "!", "audioresample", "!",
            "audio/x-raw,format=S16LE,rate=16000,channels=1", "!", "wavenc", "!",
            "filesink", f"location={wav}"]
