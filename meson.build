@@ -11,7 +11,7 @@ project('chmm', 'cpp',
 cpp = meson.get_compiler('cpp')
 add_project_arguments('-DGST_USE_UNSTABLE_API', language : 'cpp')
 
-eigen_dep = dependency('eigen3', version : '>= 3.4')
+eigen_dep = dependency('eigen3', version : '>= 3.4', include_type : 'system')
 thread_dep = dependency('threads')
 
 gst_req = '>= 1.22'
