@@ -6,11 +6,13 @@ libchmm_sources = files(
   'src/htk.cc',
   'src/corpus.cc',
   'src/fileutil.cc',
+  'src/appearance.cc',
+  'src/resample.cc',
 )
 
 libchmm = library('chmm', libchmm_sources,
   include_directories : libchmm_inc,
-  dependencies : [eigen_dep],
+  dependencies : [eigen_dep, thread_dep],
   version : meson.project_version(),
   install : true)
 
@@ -26,3 +28,19 @@ pkg.generate(libchmm,
   name : 'chmm',
   description : 'Coupled-HMM speech animation: front ends, models, A/V conversion',
   requires : ['eigen3'])
+
+# chmm-vision: the part whose subject is images (the mouth tracker and its crops), with OpenCV and
+# dlib; libchmm itself stays free of them. Their headers are system headers here (-Werror), and
+# neither appears in chmm/mouth_tracker.h.
+opencv_dep = dependency('opencv4', include_type : 'system')
+dlib_dep = dependency('dlib-1', include_type : 'system')
+
+libchmm_vision = library('chmm-vision', files('src/mouth_tracker.cc'),
+  include_directories : libchmm_inc,
+  dependencies : [opencv_dep, dlib_dep, thread_dep],
+  version : meson.project_version(),
+  install : true)
+
+libchmm_vision_dep = declare_dependency(
+  link_with : libchmm_vision,
+  include_directories : libchmm_inc)

@@ -5,9 +5,10 @@ chmm_plugin = shared_module('gstchmm',
   files(
     'plugin.cpp',
     'gstmfccextract.cpp',
+    'gstmouthtrack.cpp',
   ),
   cpp_args : ['-DPACKAGE="chmm"', '-DVERSION="' + meson.project_version() + '"'],
-  dependencies : [gst_dep, gstbase_dep, gstaudio_dep, libchmm_dep],
+  dependencies : [gst_dep, gstbase_dep, gstaudio_dep, gstvideo_dep, libchmm_dep, libchmm_vision_dep],
   install : true,
   install_dir : gst_plugins_install_dir)
 

@@ -21,6 +21,7 @@
 #include <gst/gst.h>
 
 #include "gstmfccextract.h"
+#include "gstmouthtrack.h"
 
 #ifndef PACKAGE
 #define PACKAGE "chmm"
@@ -35,10 +36,11 @@ static gboolean plugin_init(GstPlugin* plugin) {
   gboolean ret = FALSE;
 
   ret |= GST_ELEMENT_REGISTER(mfccextract, plugin);
+  ret |= GST_ELEMENT_REGISTER(mouthtrack, plugin);
 
   return ret;
 }
 
 GST_PLUGIN_DEFINE(GST_VERSION_MAJOR, GST_VERSION_MINOR, chmm,
-                  "Coupled-HMM speech animation: audio front end (MFCC features)", plugin_init,
+                  "Coupled-HMM speech animation: audio and visual front ends", plugin_init,
                   VERSION, "LGPL", PACKAGE, CHMM_PACKAGE_ORIGIN)

@@ -25,7 +25,7 @@ gst_env.set('GST_PLUGIN_PATH_1_0', plugin_build_dir)
 gst_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-build.bin')
 
 # Pure libchmm tests.
-foreach t : ['mfcc', 'htk', 'alignment']
+foreach t : ['mfcc', 'htk', 'alignment', 'appearance']
   exe = executable('test-' + t, files('test_' + t + '.cc'),
     dependencies : [test_util_dep, dependency('gtest', main : true)])
   test(t, exe, env : base_env, protocol : 'gtest', timeout : 120)
@@ -59,3 +59,34 @@ test('mfcc_reference', python3_prog,
   args : [files('reference/compare_mfcc.py'), '--data', 'auto', '--list', 'test.txt', '--limit', '20',
           '--features-exe', chmm_features.full_path()],
   env : base_env, depends : [chmm_features], timeout : 600)
+
+# The mouth tracker (chmm-vision) on GRID and on other people's clips (test use only, never in the
+# tree: ../shared/data/clips-dev or $CHMM_CLIPS_DIR), frames decoded through the system's plugins.
+default_clips_dir = meson.project_source_root() / '..' / 'shared' / 'data' / 'clips-dev'
+exe = executable('test-mouth-tracker', files('test_mouth_tracker.cc'),
+  dependencies : [test_util_dep, libchmm_vision_dep, chmm_media_dep, opencv_dep,
+                  dependency('gtest', main : true)],
+  cpp_args : ['-DCHMM_DEFAULT_CLIPS_DIR="' + default_clips_dir + '"'])
+test('mouth_tracker', exe, env : base_env, protocol : 'gtest', timeout : 300)
+
+# mouthtrack through GstHarness. The test decodes GRID frames itself (chmm-media, before any
+# harness), so besides the build's plugin it needs the system's decoders: its own env and registry,
+# the build dir first. The test checks that the chmm plugin still comes from the build.
+gst_media_env = environment()
+gst_media_env.set('CHMM_SOURCE_DIR', meson.project_source_root())
+gst_media_env.set('CHMM_DEFAULT_GRID_DIR', default_grid_dir)
+gst_media_env.set('GST_PLUGIN_SYSTEM_PATH_1_0', '')
+gst_media_env.set('GST_PLUGIN_PATH_1_0',
+  plugin_build_dir + ':' + gst_dep.get_variable(pkgconfig : 'pluginsdir'))
+gst_media_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-media.bin')
+exe = executable('test-mouthtrack', files('test_mouthtrack.cc'),
+  dependencies : [gst_test_dep, gstvideo_dep, libchmm_dep, libchmm_vision_dep, chmm_media_dep,
+                  test_util_dep],
+  cpp_args : ['-DCHMM_PLUGIN_BUILD_DIR="' + plugin_build_dir + '"'])
+test('mouthtrack', exe, env : gst_media_env, protocol : 'gtest', timeout : 300,
+  depends : [chmm_plugin])
+
+exe = executable('test-chmm-appearance', files('test_chmm_appearance.cc'),
+  dependencies : [test_util_dep, dependency('gtest', main : true)],
+  cpp_args : ['-DCHMM_APPEARANCE_EXE="' + chmm_appearance.full_path() + '"'])
+test('chmm_appearance', exe, env : base_env, protocol : 'gtest', timeout : 300, depends : [chmm_appearance])

@@ -22,28 +22,10 @@ namespace {
 
 namespace fs = std::filesystem;
 
-struct ToolRun {
-  int status = -1;
-  std::string out;
-  std::string err;
-};
+using test::Quote;
+using test::ToolRun;
 
-std::string Quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
-
-ToolRun Exec(const std::string& args) {
-  const std::string d = test::TempDir();
-  const std::string cmd = std::string(CHMM_FEATURES_EXE) + " " + args + " >" + d + "/stdout 2>" + d + "/stderr </dev/null";
-  ToolRun r;
-  const int rc = std::system(cmd.c_str());
-  r.status = WIFEXITED(rc) ? WEXITSTATUS(rc) : 128 + WTERMSIG(rc);
-  r.out = ReadFileBytes(d + "/stdout");
-  r.err = ReadFileBytes(d + "/stderr");
-  return r;
-}
+ToolRun Exec(const std::string& args) { return test::RunTool(CHMM_FEATURES_EXE, args); }
 
 void GstLaunch(const std::string& pipeline) {
   const std::string cmd = "gst-launch-1.0 -q " + pipeline + " >/dev/null 2>&1";

@@ -4,7 +4,10 @@
 #include <filesystem>
 #include <mutex>
 
+#include <sys/wait.h>
+
 #include "chmm/corpus.h"
+#include "chmm/fileutil.h"
 
 namespace chmm::test {
 
@@ -49,6 +52,23 @@ std::string TempDir() {
     g_temp.path = made ? made : "";
   });
   return g_temp.path;
+}
+
+std::string Quote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
+ToolRun RunTool(const std::string& exe, const std::string& args) {
+  const std::string d = TempDir();
+  const std::string cmd = exe + " " + args + " >" + d + "/stdout 2>" + d + "/stderr </dev/null";
+  ToolRun r;
+  const int rc = std::system(cmd.c_str());
+  r.status = WIFEXITED(rc) ? WEXITSTATUS(rc) : 128 + WTERMSIG(rc);
+  r.out = ReadFileBytes(d + "/stdout");
+  r.err = ReadFileBytes(d + "/stderr");
+  return r;
 }
 
 }  // namespace chmm::test

@@ -15,6 +15,17 @@ bool InCi();
 std::string TempDir();
 std::string SourceDir();
 
+// A command-line tool run to completion: exit status (128 + signal when killed), stdout, stderr.
+struct ToolRun {
+  int status = -1;
+  std::string out;
+  std::string err;
+};
+// Runs `exe args` through the shell, stdin from /dev/null; args must be quoted already (Quote()).
+ToolRun RunTool(const std::string& exe, const std::string& args);
+// The argument in single quotes for the shell.
+std::string Quote(const std::string& s);
+
 }  // namespace chmm::test
 
 // Skips the test when GRID is absent, saying so; fails instead under CI=true.

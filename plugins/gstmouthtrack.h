@@ -1,0 +1,31 @@
+/* GStreamer
+ * Copyright (C) 2026 The chmm authors
+ *
+ * This library is free software; you can redistribute it and/or
+ * modify it under the terms of the GNU Library General Public
+ * License as published by the Free Software Foundation; either
+ * version 2 of the License, or (at your option) any later version.
+ *
+ * This library is distributed in the hope that it will be useful,
+ * but WITHOUT ANY WARRANTY; without even the implied warranty of
+ * MERCHANTABILITY or FITNESS FOR A PARTICULAR PURPOSE.  See the GNU
+ * Library General Public License for more details.
+ *
+ * You should have received a copy of the GNU Library General Public
+ * License along with this library; if not, write to the
+ * Free Software Foundation, Inc., 51 Franklin St, Fifth Floor,
+ * Boston, MA 02110-1301, USA.
+ */
+#pragma once
+
+#include <gst/gst.h>
+#include <gst/video/gstvideofilter.h>
+
+G_BEGIN_DECLS
+
+#define GST_TYPE_MOUTH_TRACK (gst_mouth_track_get_type())
+G_DECLARE_FINAL_TYPE(GstMouthTrack, gst_mouth_track, GST, MOUTH_TRACK, GstVideoFilter)
+
+GST_ELEMENT_REGISTER_DECLARE(mouthtrack);
+
+G_END_DECLS
