@@ -49,7 +49,7 @@
  *
  * ## Example launch line
  * |[
- * gst-launch-1.0 -m filesrc location=../shared/data/grid-s1/video/bbaf2n.mkv ! decodebin ! videoconvert ! mouthtrack post-messages=true ! fakesink
+ * gst-launch-1.0 -m filesrc location=../shared/data/grid-s1/video/bbaf2n.mkv ! decodebin3 ! videoconvert ! mouthtrack post-messages=true ! fakesink
  * ]| Tracks the mouth through a GRID sentence and prints a `mouthtrack` message per frame.
  */
 // clang-format on
