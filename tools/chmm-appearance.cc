@@ -79,6 +79,24 @@ std::vector<Crop> TrackSentence(const std::string& path, const chmm::CropSpec& s
   return crops;
 }
 
+// A JSON string literal.
+std::string JsonString(const std::string& s) {
+  std::string out = "\"";
+  for (unsigned char c : s) {
+    if (c == '"' || c == '\\') {
+      out += '\\';
+      out += static_cast<char>(c);
+    } else if (c < 0x20) {
+      char esc[8];
+      std::snprintf(esc, sizeof esc, "\\u%04x", c);
+      out += esc;
+    } else {
+      out += static_cast<char>(c);
+    }
+  }
+  return out + "\"";
+}
+
 double Correlation(const std::vector<double>& a, const std::vector<double>& b) {
   const size_t n = a.size();
   if (n < 2) return 0.0;
@@ -200,7 +218,7 @@ int main(int argc, char** argv) {
                 model.VariancePreserved(0), model.VariancePreserved(1), model.VariancePreserved(2),
                 model.VariancePreserved());
 
-    std::string js = "{\"model\": \"" + out + "\", \"training_crops\": " + std::to_string(model.NumTrainCrops()) +
+    std::string js = "{\"model\": " + JsonString(out) + ", \"training_crops\": " + std::to_string(model.NumTrainCrops()) +
                      ", \"crop\": [" + std::to_string(model.Width()) + ", " + std::to_string(model.Height()) + "]";
     char buf[256];
     std::snprintf(buf, sizeof buf, ", \"training_variance_preserved\": %.6f", model.VariancePreserved());
@@ -261,7 +279,7 @@ int main(int argc, char** argv) {
       }
       js += "]";
     }
-    js += ", \"attribution\": \"GRID corpus, Cooke et al. 2006, CC BY 4.0\"}\n";
+    js += ", \"attribution\": " + JsonString(chmm::kGridAttribution) + "}\n";
 
     if (!images.empty()) {
       std::filesystem::create_directories(images);
