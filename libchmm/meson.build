@@ -6,6 +6,7 @@ libchmm_sources = files(
   'src/htk.cc',
   'src/corpus.cc',
   'src/fileutil.cc',
+  'src/units.cc',
   'src/appearance.cc',
   'src/resample.cc',
 )
