@@ -45,3 +45,26 @@ for name, runs in rows.items():
 print()
 print(f"medians over {sys.argv[2]} repetitions")
 PY
+
+# Mouth tracking: CPU per frame of chmm-track-stats on the first 10 test sentences, against the 40 ms
+# a 25 fps frame lasts (x real time).
+if [ -x "$BUILD/tools/chmm-track-stats" ]; then
+  GRID="${CHMM_GRID_DIR:-../shared/data/grid-s1}"
+  head -n 10 "$GRID/splits/test.txt" > "$tmp/track.txt"
+  for i in 1 2 3; do
+    "${pin[@]}" "$BUILD/tools/chmm-track-stats" --data "$GRID" --list "$tmp/track.txt" | awk '/^overall/ {print $NF}'
+  done > "$tmp/track.ms"
+  python3 - "$tmp/track.ms" <<'PY'
+import statistics, sys
+ms = [float(x) for x in open(sys.argv[1]).read().split()]
+m = statistics.median(ms)
+print()
+print("# Mouth tracking (chmm-track-stats, one core, 10 GRID test sentences, 750 frames of 360x288)")
+print()
+print("| median CPU ms per frame | x real time at 25 fps |")
+print("|---|---|")
+print(f"| {m:.2f} | {40.0 / m:.1f} x |")
+print()
+print(f"median of {len(ms)} runs")
+PY
+fi
