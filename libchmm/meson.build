@@ -9,6 +9,7 @@ libchmm_sources = files(
   'src/units.cc',
   'src/appearance.cc',
   'src/resample.cc',
+  'src/gmm.cc',
 )
 
 libchmm = library('chmm', libchmm_sources,
