@@ -9,10 +9,12 @@
 #include <stdexcept>
 
 #include "chmm/fileutil.h"
+#include "textlines.h"
 
 namespace chmm {
 
 namespace fs = std::filesystem;
+using internal::ForEachLine;
 
 const char kGridAttribution[] =
     "Made from the GRID audio-visual corpus: M. Cooke, J. Barker, S. Cunningham, X. Shao, \"An "
@@ -30,23 +32,6 @@ bool IsId(const std::string& s) {
   return std::all_of(s.begin(), s.end(), [](unsigned char c) {
     return std::islower(c) || std::isdigit(c);
   });
-}
-
-// Splits `text` into lines, each into whitespace-separated fields; blank lines give no fields.
-template <typename F>
-void ForEachLine(const std::string& text, F&& on_line) {
-  std::istringstream in(text);
-  std::string line;
-  int n = 0;
-  while (std::getline(in, line)) {
-    ++n;
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    std::istringstream ls(line);
-    std::vector<std::string> fields;
-    std::string f;
-    while (ls >> f) fields.push_back(f);
-    on_line(n, line, fields);
-  }
 }
 
 bool ParseInt64(const std::string& s, int64_t* v) {

@@ -6,6 +6,7 @@
 #include <stdexcept>
 
 #include "chmm/fileutil.h"
+#include "textlines.h"
 
 namespace chmm {
 
@@ -103,31 +104,22 @@ VisemeId VisemeOf(PhonemeId p) {
 
 Dictionary Dictionary::Parse(const std::string& text, const std::string& name) {
   Dictionary d;
-  std::istringstream in(text);
-  std::string line;
-  int n = 0;
-  while (std::getline(in, line)) {
-    ++n;
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (line.empty() || line.rfind(";;;", 0) == 0) continue;
-    std::istringstream ls(line);
-    std::string word, ph;
-    ls >> word;
-    if (word.empty()) continue;
+  internal::ForEachLine(text, [&](int n, const std::string& line, const std::vector<std::string>& f) {
+    if (f.empty() || line.rfind(";;;", 0) == 0) return;
+    std::string word = f[0];
     const size_t paren = word.find('(');
     if (paren != std::string::npos) word = word.substr(0, paren);
     std::vector<PhonemeId> pron;
-    while (ls >> ph) {
-      if (ph[0] == '#') break;  // trailing comment
-      const PhonemeId id = PhonemeIndex(ph);
+    for (size_t i = 1; i < f.size() && f[i][0] != '#'; ++i) {  // '#': a trailing comment
+      const PhonemeId id = PhonemeIndex(f[i]);
       if (id < 0 || id == SilPhoneme()) {
-        throw std::runtime_error(name + ":" + std::to_string(n) + ": unknown phone '" + ph + "' in '" + word + "'");
+        throw std::runtime_error(name + ":" + std::to_string(n) + ": unknown phone '" + f[i] + "' in '" + word + "'");
       }
       pron.push_back(id);
     }
     if (pron.empty()) throw std::runtime_error(name + ":" + std::to_string(n) + ": '" + word + "' has no phones");
     d.entries_[word].push_back(std::move(pron));
-  }
+  });
   if (d.entries_.empty()) throw std::runtime_error(name + ": no entries");
   return d;
 }
