@@ -10,6 +10,7 @@ libchmm_sources = files(
   'src/appearance.cc',
   'src/resample.cc',
   'src/gmm.cc',
+  'src/inference.cc',
 )
 
 libchmm = library('chmm', libchmm_sources,
