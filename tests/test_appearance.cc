@@ -3,12 +3,8 @@
 // file format (bit-exact round trip, every damaged byte refused), and 25 <-> 100 Hz resampling.
 #include <gtest/gtest.h>
 
-// As in appearance.cc: GCC 12's false maybe-uninitialized warnings inside Eigen 3.4.0's kernels.
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #include <Eigen/Core>
 #include <Eigen/QR>
-#pragma GCC diagnostic pop
 
 #include <chrono>
 #include <cmath>

@@ -4,11 +4,7 @@
 // round trip, damaged bytes refused) and invalid models.
 #include <gtest/gtest.h>
 
-// As in gmm.cc: GCC 12's false maybe-uninitialized warnings inside Eigen 3.4.0's kernels.
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #include <Eigen/Core>
-#pragma GCC diagnostic pop
 
 #include <cmath>
 #include <cstring>

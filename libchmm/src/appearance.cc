@@ -4,15 +4,11 @@
 // matrix product. What remains is the O(m^3) full eigen-decomposition (m = min(N, D)): the whole
 // basis is kept for Eq. 16, so no partial solver can stand in for it.
 
-// GCC 12 reports maybe-uninitialized inside Eigen 3.4.0's selfadjoint and triangular matrix-vector
-// kernels (reached from the tridiagonalisation); the warnings are false and Eigen's, so they are
-// silenced for Eigen's headers only. These are the first includes of Eigen in this file.
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+// Eigen is a system include (meson.build): GCC 12's false maybe-uninitialized warnings inside
+// Eigen 3.4.0's kernels stay out of -Werror builds.
 #include <Eigen/Core>
 #include <Eigen/Eigenvalues>
 #include <Eigen/SVD>
-#pragma GCC diagnostic pop
 
 #include "chmm/appearance.h"
 

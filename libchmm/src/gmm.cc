@@ -1,12 +1,7 @@
 // Diagonal GMMs: evaluation through gconsts (per frame and per frame matrix), double statistics,
 // the ML update of Eq. A.12-A.14 with HTK-style floors, HHEd MU splitting and the binary form.
 
-// As in appearance.cc: GCC 12's false maybe-uninitialized warnings inside Eigen 3.4.0's kernels,
-// silenced for Eigen's headers only. These are the first includes of Eigen in this file.
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #include <Eigen/Core>
-#pragma GCC diagnostic pop
 
 #include "chmm/gmm.h"
 

@@ -3,11 +3,7 @@
 // single chain and the coupled chains share their numerics and their edge cases.
 #include "chmm/inference.h"
 
-// As in gmm.cc: GCC 12's false maybe-uninitialized warnings inside Eigen 3.4.0's kernels.
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #include <Eigen/Core>
-#pragma GCC diagnostic pop
 
 #include <algorithm>
 #include <cmath>
