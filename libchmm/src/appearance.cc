@@ -12,6 +12,8 @@
 
 #include "chmm/appearance.h"
 
+#include "binio.h"
+
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -59,14 +61,7 @@ uint8_t ToByte(float v) {
   return static_cast<uint8_t>(v + 0.5f);
 }
 
-uint64_t Fnv1a64(const char* data, size_t n) {
-  uint64_t h = 14695981039346656037ULL;
-  for (size_t i = 0; i < n; ++i) {
-    h ^= static_cast<unsigned char>(data[i]);
-    h *= 1099511628211ULL;
-  }
-  return h;
-}
+using binio::Fnv1a64;
 
 // Makes each column's largest-magnitude element (the first, on a tie) positive.
 template <typename Matrix>
@@ -149,43 +144,14 @@ std::string ModelProblem(int width, int height, int num_coeffs,
 // ---------------------------------------------------------------------------------------------------
 // Little-endian encoding.
 
-void PutU32(std::string* s, uint32_t v) {
-  const char b[4] = {static_cast<char>(v), static_cast<char>(v >> 8), static_cast<char>(v >> 16),
-                     static_cast<char>(v >> 24)};
-  s->append(b, 4);
-}
-void PutU64(std::string* s, uint64_t v) {
-  PutU32(s, static_cast<uint32_t>(v));
-  PutU32(s, static_cast<uint32_t>(v >> 32));
-}
-void PutF64(std::string* s, double v) {
-  uint64_t u;
-  std::memcpy(&u, &v, 8);
-  PutU64(s, u);
-}
-void PutF32s(std::string* s, const float* v, size_t n) {
-  for (size_t i = 0; i < n; ++i) {
-    uint32_t u;
-    std::memcpy(&u, &v[i], 4);
-    PutU32(s, u);
-  }
-}
-uint32_t GetU32(const unsigned char* p) {
-  return uint32_t{p[0]} | (uint32_t{p[1]} << 8) | (uint32_t{p[2]} << 16) | (uint32_t{p[3]} << 24);
-}
-uint64_t GetU64(const unsigned char* p) { return GetU32(p) | (uint64_t{GetU32(p + 4)} << 32); }
-double GetF64(const unsigned char* p) {
-  const uint64_t u = GetU64(p);
-  double v;
-  std::memcpy(&v, &u, 8);
-  return v;
-}
-void GetF32s(const unsigned char* p, float* v, size_t n) {
-  for (size_t i = 0; i < n; ++i) {
-    const uint32_t u = GetU32(p + 4 * i);
-    std::memcpy(&v[i], &u, 4);
-  }
-}
+using binio::GetF32s;
+using binio::GetF64;
+using binio::GetU32;
+using binio::GetU64;
+using binio::PutF32s;
+using binio::PutF64;
+using binio::PutU32;
+using binio::PutU64;
 
 // Sizes in the file, in bytes.
 constexpr size_t kFixedHeader = 8 + 4 + 4 + 4 + 4 + 8 + 4;  // magic .. attribution length

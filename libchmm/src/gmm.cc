@@ -5,6 +5,8 @@
 
 #include "chmm/gmm.h"
 
+#include "binio.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -134,26 +136,10 @@ double Auxiliary(const DiagGmm& gmm, const AccumDiagGmm& acc) {
   return q;
 }
 
-void PutU32(std::string* s, uint32_t v) {
-  const char b[4] = {static_cast<char>(v), static_cast<char>(v >> 8), static_cast<char>(v >> 16),
-                     static_cast<char>(v >> 24)};
-  s->append(b, 4);
-}
-void PutF64(std::string* s, double v) {
-  uint64_t u;
-  std::memcpy(&u, &v, 8);
-  PutU32(s, static_cast<uint32_t>(u));
-  PutU32(s, static_cast<uint32_t>(u >> 32));
-}
-uint32_t GetU32(const unsigned char* p) {
-  return uint32_t{p[0]} | (uint32_t{p[1]} << 8) | (uint32_t{p[2]} << 16) | (uint32_t{p[3]} << 24);
-}
-double GetF64(const unsigned char* p) {
-  const uint64_t u = GetU32(p) | (uint64_t{GetU32(p + 4)} << 32);
-  double v;
-  std::memcpy(&v, &u, 8);
-  return v;
-}
+using binio::GetF64;
+using binio::GetU32;
+using binio::PutF64;
+using binio::PutU32;
 
 }  // namespace
 
