@@ -11,6 +11,9 @@ libchmm_sources = files(
   'src/resample.cc',
   'src/gmm.cc',
   'src/inference.cc',
+  'src/av_model.cc',
+  'src/training.cc',
+  'src/bundle.cc',
 )
 
 libchmm = library('chmm', libchmm_sources,

@@ -25,7 +25,7 @@ gst_env.set('GST_PLUGIN_PATH_1_0', plugin_build_dir)
 gst_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-build.bin')
 
 # Pure libchmm tests.
-foreach t : ['mfcc', 'htk', 'alignment', 'appearance', 'units', 'gmm', 'inference']
+foreach t : ['mfcc', 'htk', 'alignment', 'appearance', 'units', 'gmm', 'inference', 'av_model', 'bundle']
   exe = executable('test-' + t, files('test_' + t + '.cc'),
     dependencies : [test_util_dep, dependency('gtest', main : true)])
   test(t, exe, env : base_env, protocol : 'gtest', timeout : 120)
@@ -90,3 +90,9 @@ exe = executable('test-chmm-appearance', files('test_chmm_appearance.cc'),
   dependencies : [test_util_dep, dependency('gtest', main : true)],
   cpp_args : ['-DCHMM_APPEARANCE_EXE="' + chmm_appearance.full_path() + '"'])
 test('chmm_appearance', exe, env : base_env, protocol : 'gtest', timeout : 300, depends : [chmm_appearance])
+
+# chmm-train on a few GRID sentences: the bundle, training.json, the cache, errors.
+exe = executable('test-chmm-train', files('test_chmm_train.cc'),
+  dependencies : [test_util_dep, dependency('gtest', main : true)],
+  cpp_args : ['-DCHMM_TRAIN_EXE="' + chmm_train.full_path() + '"'])
+test('chmm_train', exe, env : base_env, protocol : 'gtest', timeout : 600, depends : [chmm_train])

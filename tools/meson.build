@@ -9,3 +9,14 @@ chmm_track_stats = executable('chmm-track-stats', files('chmm-track-stats.cc'),
 chmm_appearance = executable('chmm-appearance', files('chmm-appearance.cc'),
   dependencies : [libchmm_dep, libchmm_vision_dep, chmm_media_dep, opencv_dep],
   install : true)
+
+# The front ends over whole files (MFCC + mouth crops, cached), for the training and evaluation tools.
+chmm_frontend = static_library('chmm-frontend', files('frontend.cc'),
+  dependencies : [libchmm_dep, libchmm_vision_dep, chmm_media_dep])
+chmm_frontend_dep = declare_dependency(link_with : chmm_frontend,
+  include_directories : include_directories('.'),
+  dependencies : [libchmm_dep, libchmm_vision_dep, chmm_media_dep])
+
+chmm_train = executable('chmm-train', files('chmm-train.cc'),
+  dependencies : [chmm_frontend_dep, thread_dep],
+  install : true)

@@ -132,6 +132,19 @@ const std::vector<std::vector<PhonemeId>>& Dictionary::Pronunciations(const std:
   return it->second;
 }
 
+std::string Dictionary::ToText() const {
+  std::string out;
+  for (const auto& [word, prons] : entries_) {
+    for (size_t v = 0; v < prons.size(); ++v) {
+      out += word;
+      if (v > 0) out += "(" + std::to_string(v + 1) + ")";
+      for (PhonemeId p : prons[v]) out += " " + Phonemes()[p];
+      out += "\n";
+    }
+  }
+  return out;
+}
+
 Dictionary Dictionary::Subset(const std::vector<std::string>& words) const {
   Dictionary d;
   std::string missing;

@@ -54,6 +54,8 @@ class Dictionary {
   size_t size() const { return entries_.size(); }
   // Only the given words; throws std::runtime_error listing every word the dictionary lacks.
   Dictionary Subset(const std::vector<std::string>& words) const;
+  // CMUdict's format again ("word PH PH", variants as "word(2)"), words sorted; Parse reads it.
+  std::string ToText() const;
 
  private:
   std::map<std::string, std::vector<std::vector<PhonemeId>>> entries_;

@@ -1,0 +1,51 @@
+// The model bundle: one folder with everything chmm-train makes and the A/V conversion needs.
+//
+//   BUNDLE/MANIFEST          "chmm-bundle <version>", the settings, then one line a file:
+//                            "file <name> <bytes> <fnv1a64 hex>"; its last line is
+//                            "end <fnv1a64 hex of every line before>"
+//   BUNDLE/ATTRIBUTION.txt   the GRID attribution (CC BY 4.0) and CMUdict's notice
+//   BUNDLE/appearance.app    the eigenmouths (appearance.h)
+//   BUNDLE/recognition.avm   the audio HMM of phoneme states, for the recognition pass
+//   BUNDLE/<system>.avm      each trained system of Table 2 (av_model.h)
+//   BUNDLE/dictionary.txt    the pronunciations of the words the models were trained on
+//   BUNDLE/training.json     what training measured, iteration by iteration
+// An .avm file is "CHMMAVM1", u32 format version, the attribution, one serialised AvModel and an
+// FNV-1a checksum of everything before it.
+//
+// Writing is atomic for the whole folder: the files go to a sibling temporary folder that is
+// renamed into place (a previous bundle there is replaced only once the new one is complete).
+// Loading checks the manifest's version and checksum, every file's size and checksum, and every
+// model's consistency, and throws std::runtime_error naming the file and what is wrong.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "chmm/appearance.h"
+#include "chmm/av_model.h"
+
+namespace chmm {
+
+constexpr int kBundleFormatVersion = 1;
+
+struct Bundle {
+  AppearanceModel appearance;
+  AvModel recognition;
+  std::vector<AvModel> systems;
+  std::string dictionary;     // CMUdict-format text
+  std::string training_json;  // may be empty
+  std::string attribution;    // written to ATTRIBUTION.txt and into every model file
+
+  // The system named `name`; throws std::out_of_range listing the bundle's systems.
+  const AvModel& System(const std::string& name) const;
+};
+
+void SaveBundle(const Bundle& bundle, const std::string& dir);
+Bundle LoadBundle(const std::string& dir);
+
+// One AV model file on its own (the format above).
+std::string SerializeAvModelFile(const AvModel& model, const std::string& attribution);
+AvModel ParseAvModelFile(const std::string& bytes, const std::string& name,
+                         std::string* attribution = nullptr);
+
+}  // namespace chmm

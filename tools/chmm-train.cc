@@ -1,0 +1,421 @@
+// chmm-train: trains everything the A/V conversion needs from a GRID folder (Fig. 1's AV modelling
+// phase, Fig. 4): the appearance model, the recognition model and the six systems of Table 2, and
+// writes them as one model bundle (bundle.h) with BUNDLE/training.json.
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <memory>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "chmm-media.h"
+#include "chmm/appearance.h"
+#include "chmm/av_model.h"
+#include "chmm/bundle.h"
+#include "chmm/corpus.h"
+#include "chmm/mfcc.h"
+#include "chmm/training.h"
+#include "chmm/units.h"
+#include "frontend.h"
+
+namespace {
+
+const char kUsage[] =
+    "Usage: chmm-train --data DIR --list FILE --val FILE --out BUNDLE [OPTIONS]\n"
+    "\n"
+    "Trains the eigenmouth appearance model, the recognition model (an audio HMM of phoneme\n"
+    "states) and the AV systems of the paper's Table 2 on the sentences of FILE from a GRID folder\n"
+    "(either layout), choosing mixture counts on the sentences of the --val FILE, and writes them\n"
+    "all to the bundle folder BUNDLE with BUNDLE/training.json.\n"
+    "\n"
+    "Options:\n"
+    "  --systems LIST       comma-separated, from ph-hmm, ph-mshmm, ph-fhmm, ph-vi-fhmm,\n"
+    "                       ph-chmm, ph-vi-chmm (default: all six)\n"
+    "  --cache DIR          keep each sentence's MFCCs and mouth crops here and reuse them (the\n"
+    "                       mouth tracking is most of the time of a first run)\n"
+    "  --limit N            only the first N sentences of FILE\n"
+    "  --val-limit N        only the first N sentences of the --val FILE\n"
+    "  --flat-start         train from the word transcripts and the dictionary alone, without\n"
+    "                       the phone alignments (forced for GRID's official layout, which has none)\n"
+    "  --states N           emitting states a phoneme or viseme (default 3: HTK's five-state\n"
+    "                       model, entry and exit not emitting)\n"
+    "  --max-components K   mixture splitting up to K Gaussians a state (default 8)\n"
+    "  --max-iterations N   EM iterations a stage, at most (default 8)\n"
+    "  --tolerance X        relative log-likelihood gain that ends a stage (default 1e-4)\n"
+    "  --threads N          worker threads (default: the machine's cores)\n"
+    "  --per-sentence N     crops a training sentence gives the appearance model (default 3)\n"
+    "  --appearance FILE    use this appearance model instead of training one\n"
+    "  --dict FILE          CMUdict-format dictionary (default: Debian's pocketsphinx-en-us)\n"
+    "  --audio-data DIR     the second training stage: re-train the audio densities of the\n"
+    "  --audio-list FILE    recognition model, the FHMMs and the CHMMs on these sentences' audio\n"
+    "                       (a GRID-layout folder: audio and phone alignments or word transcripts)\n"
+    "  -h, --help           this text\n";
+
+int Usage(const std::string& why) {
+  std::fprintf(stderr, "chmm-train: %s (try --help)\n", why.c_str());
+  return 2;
+}
+
+bool ParseInt(const char* s, int lo, int hi, int* out) {
+  char* end = nullptr;
+  errno = 0;
+  const long v = std::strtol(s, &end, 10);
+  if (errno != 0 || end == s || *end != '\0' || v < lo || v > hi) return false;
+  *out = static_cast<int>(v);
+  return true;
+}
+
+std::string Duration(double s) {
+  char buf[32];
+  if (s < 60) {
+    std::snprintf(buf, sizeof buf, "%.0fs", s);
+  } else {
+    std::snprintf(buf, sizeof buf, "%dm%02ds", static_cast<int>(s) / 60, static_cast<int>(s) % 60);
+  }
+  return buf;
+}
+
+// A progress bar with ETA on a terminal, a line every tenth otherwise.
+class Progress {
+ public:
+  explicit Progress(std::string what)
+      : what_(std::move(what)), tty_(isatty(2)), start_(std::chrono::steady_clock::now()) {}
+  void Update(int done, int total) {
+    const double elapsed =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    const double eta = done > 0 ? elapsed * (total - done) / done : 0.0;
+    if (tty_) {
+      const int width = 30;
+      const int filled = total > 0 ? width * done / total : width;
+      std::fprintf(stderr, "\r%s [%s%s] %d/%d, %s elapsed, ETA %s   ", what_.c_str(),
+                   std::string(filled, '#').c_str(), std::string(width - filled, '.').c_str(), done,
+                   total, Duration(elapsed).c_str(), Duration(eta).c_str());
+      if (done == total) std::fprintf(stderr, "\n");
+    } else if (done == total || done * 10 / total != (done - 1) * 10 / total) {
+      std::fprintf(stderr, "%s: %d/%d, %s elapsed, ETA %s\n", what_.c_str(), done, total,
+                   Duration(elapsed).c_str(), Duration(eta).c_str());
+    }
+  }
+
+ private:
+  std::string what_;
+  bool tty_;
+  std::chrono::steady_clock::time_point start_;
+};
+
+std::string JsonNumber(double v) {
+  if (!std::isfinite(v)) return "null";
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.6f", v);
+  return buf;
+}
+
+std::string JsonList(const std::vector<double>& v) {
+  std::string s = "[";
+  for (size_t i = 0; i < v.size(); ++i) s += (i ? ", " : "") + JsonNumber(v[i]);
+  return s + "]";
+}
+
+std::string RecordJson(const chmm::TrainingRecord& r, const std::string& indent) {
+  std::ostringstream o;
+  o << "{\n"
+    << indent << "  \"log_likelihood\": " << JsonList(r.log_likelihood) << ",\n"
+    << indent << "  \"val_log_likelihood\": " << JsonNumber(r.val_log_likelihood) << ",\n"
+    << indent << "  \"audio_components\": " << r.audio_components << ",\n"
+    << indent << "  \"visual_components\": " << r.visual_components << ",\n"
+    << indent << "  \"utterances\": " << r.utterances << ",\n"
+    << indent << "  \"left_out\": " << r.impossible << ",\n"
+    << indent << "  \"seconds\": " << JsonNumber(r.seconds) << ",\n"
+    << indent << "  \"stages\": [";
+  for (size_t i = 0; i < r.stages.size(); ++i) {
+    const chmm::StageRecord& s = r.stages[i];
+    o << (i ? "," : "") << "\n"
+      << indent << "    {\"components\": " << s.components
+      << ", \"log_likelihood\": " << JsonList(s.log_likelihood)
+      << ", \"val_log_likelihood\": " << JsonNumber(s.val_log_likelihood)
+      << ", \"converged\": " << (s.converged ? "true" : "false")
+      << ", \"chosen\": " << (static_cast<int>(i) == r.chosen ? "true" : "false") << "}";
+  }
+  o << "\n" << indent << "  ]\n" << indent << "}";
+  return o.str();
+}
+
+struct Args {
+  std::string data, list, val, out, cache, appearance, dict = chmm::kCmuDictPath;
+  std::string audio_data, audio_list;
+  std::vector<std::string> systems;
+  int limit = 0, val_limit = 0, per_sentence = 3;
+  bool flat_start = false;
+  chmm::TrainOptions train;
+};
+
+// Labels of one sentence: from the phone alignment, or from the words and the dictionary.
+void Label(const chmm::Corpus& corpus, const std::string& id, bool flat, const chmm::Dictionary& dict,
+           chmm::AvUtterance* u) {
+  if (flat) {
+    u->phonemes = chmm::LabelsFromWords(corpus.Words(id), dict, corpus.WordAlignmentPath(id));
+    u->phoneme_starts.clear();
+  } else {
+    chmm::LabelsFromPhones(corpus.Phones(id), u->NumFrames(), corpus.PhoneAlignmentPath(id),
+                           &u->phonemes, &u->phoneme_starts);
+  }
+}
+
+std::vector<std::string> Limit(std::vector<std::string> ids, int n) {
+  if (n > 0 && static_cast<int>(ids.size()) > n) ids.resize(n);
+  return ids;
+}
+
+int Run(const Args& a) {
+  using namespace chmm;
+  const auto start = std::chrono::steady_clock::now();
+  auto elapsed = [&] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  };
+  const Corpus corpus(a.data);
+  const bool flat = a.flat_start || !corpus.HasPhoneAlignments();
+  if (flat && !a.flat_start) {
+    std::fprintf(stderr, "chmm-train: %s has no phone alignments: flat start from the words\n",
+                 a.data.c_str());
+  }
+  const std::vector<std::string> train_ids = Limit(corpus.ReadList(a.list), a.limit);
+  const std::vector<std::string> val_ids = Limit(corpus.ReadList(a.val), a.val_limit);
+  if (train_ids.empty()) throw std::runtime_error(a.list + ": no sentences");
+  const Dictionary dict = Dictionary::Load(a.dict).Subset(GridWords());
+
+  std::vector<std::string> all_ids = train_ids;
+  all_ids.insert(all_ids.end(), val_ids.begin(), val_ids.end());
+  tools::FrontEndOptions fo;
+  fo.cache_dir = a.cache;
+  fo.num_threads = a.train.num_threads;
+  Progress fe_progress("front ends (MFCC, mouth tracking)");
+  fo.progress = [&](int d, int t) { fe_progress.Update(d, t); };
+  std::vector<tools::SentenceFrontEnd> fes = tools::RunFrontEnds(corpus, all_ids, fo);
+  const double fe_seconds = elapsed();
+  int untracked = 0;
+  int64_t video_frames = 0;
+  for (const auto& fe : fes) {
+    untracked += fe.untracked;
+    video_frames += fe.video_frames;
+  }
+
+  AppearanceModel appearance;
+  if (!a.appearance.empty()) {
+    appearance = AppearanceModel::Load(a.appearance);
+  } else {
+    const tools::SentenceFrontEnd& f0 = fes[0];
+    AppearanceTrainer trainer(f0.crop_width, f0.crop_height);
+    const size_t crop_bytes = size_t(f0.crop_width) * f0.crop_height * 3;
+    for (size_t i = 0; i < train_ids.size(); ++i) {
+      const tools::SentenceFrontEnd& fe = fes[i];
+      for (int k = 0; k < a.per_sentence; ++k) {
+        const int frame = static_cast<int>((k + 0.5) * fe.video_frames / a.per_sentence);
+        trainer.AcceptCrop(fe.crops.data() + size_t(frame) * crop_bytes);
+      }
+    }
+    AppearanceTrainerOptions ao;
+    ao.num_threads = a.train.num_threads;
+    appearance = trainer.Train(ao);
+    appearance.set_attribution(kGridAttribution);
+    std::fprintf(stderr, "appearance model: %lld crops, %.1f%% of the variance in %d coefficients\n",
+                 static_cast<long long>(trainer.NumCrops()), 100.0 * appearance.VariancePreserved(),
+                 appearance.FeatureDim());
+  }
+
+  std::vector<AvUtterance> train, val;
+  for (size_t i = 0; i < fes.size(); ++i) {
+    AvUtterance u;
+    u.id = fes[i].id;
+    u.audio = fes[i].mfcc;
+    u.visual = tools::VisualFeatures(appearance, fes[i]);
+    Label(corpus, u.id, flat, dict, &u);
+    (i < train_ids.size() ? train : val).push_back(std::move(u));
+  }
+  fes.clear();
+  fes.shrink_to_fit();
+
+  RecipeOptions ro;
+  ro.train = a.train;
+  ro.train.log = [&](const std::string& line) {
+    std::fprintf(stderr, "[%s] %s\n", Duration(elapsed()).c_str(), line.c_str());
+  };
+  ro.systems = a.systems;
+  ro.flat_start = flat;
+  const double models_start = elapsed();
+  TrainedSystems trained = TrainSystems(ro, train, val);
+
+  std::vector<std::pair<std::string, StageRecord>> second;
+  if (!a.audio_data.empty()) {
+    const Corpus audio_corpus(a.audio_data);
+    const bool audio_flat = !audio_corpus.HasPhoneAlignments();
+    std::vector<AvUtterance> extra;
+    for (const std::string& id : audio_corpus.ReadList(a.audio_list)) {
+      AvUtterance u;
+      u.id = id;
+      const std::vector<float> pcm = media::DecodeAudio(audio_corpus.MediaPath(id), 16000);
+      int64_t frames = 0;
+      const std::vector<float> m = ComputeMfcc(MfccOptions(), pcm.data(), pcm.size(), &frames);
+      u.audio = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic,
+                                               Eigen::RowMajor>>(m.data(), frames, 39);
+      Label(audio_corpus, id, audio_flat, dict, &u);
+      extra.push_back(std::move(u));
+    }
+    // The paper's set: the AV corpus's audio and the extra audio together.
+    for (const AvUtterance& u : train) {
+      AvUtterance t;
+      t.id = u.id;
+      t.audio = u.audio;
+      t.phonemes = u.phonemes;
+      extra.push_back(std::move(t));
+    }
+    second.emplace_back("recognition", RetrainAudio(ro.train, extra, &trained.audio_hmm));
+    for (AvModel& m : trained.systems) {
+      if (m.structure == Structure::kFhmm || m.structure == Structure::kChmm) {
+        second.emplace_back(m.name, RetrainAudio(ro.train, extra, &m));
+      }
+    }
+  }
+  const double model_seconds = elapsed() - models_start;
+
+  std::ostringstream js;
+  js << "{\n  \"attribution\": \"GRID corpus, Cooke et al. 2006, CC BY 4.0\",\n"
+     << "  \"train_sentences\": " << train.size() << ",\n"
+     << "  \"val_sentences\": " << val.size() << ",\n"
+     << "  \"labels\": \"" << (flat ? "flat start from word transcripts" : "phone alignments")
+     << "\",\n"
+     << "  \"states_per_unit\": " << a.train.states_per_unit << ",\n"
+     << "  \"video_frames\": " << video_frames << ",\n"
+     << "  \"untracked_video_frames\": " << untracked << ",\n"
+     << "  \"appearance_variance_preserved\": " << JsonNumber(appearance.VariancePreserved())
+     << ",\n"
+     << "  \"front_end_seconds\": " << JsonNumber(fe_seconds) << ",\n"
+     << "  \"model_seconds\": " << JsonNumber(model_seconds) << ",\n"
+     << "  \"systems\": {";
+  bool first = true;
+  auto emit = [&](const std::string& key, const TrainingRecord& r) {
+    js << (first ? "" : ",") << "\n    \"" << key << "\": " << RecordJson(r, "    ");
+    first = false;
+  };
+  std::vector<const TrainingRecord*> parts;
+  for (const TrainingRecord& r : trained.records) {
+    bool is_system = false;
+    for (const AvModel& m : trained.systems) is_system |= m.name == r.name;
+    if (is_system) emit(r.name, r);
+    else parts.push_back(&r);
+  }
+  js << "\n  },\n  \"single_modality\": {";
+  first = true;
+  for (const TrainingRecord* r : parts) emit(r->name, *r);
+  js << "\n  }";
+  if (!second.empty()) {
+    js << ",\n  \"second_stage\": {";
+    first = true;
+    for (const auto& [name, s] : second) {
+      js << (first ? "" : ",") << "\n    \"" << name << "\": {\"log_likelihood\": "
+         << JsonList(s.log_likelihood) << "}";
+      first = false;
+    }
+    js << "\n  }";
+  }
+  js << "\n}\n";
+
+  Bundle b;
+  b.appearance = std::move(appearance);
+  b.recognition = trained.audio_hmm;
+  b.recognition.name = "recognition";
+  b.systems = std::move(trained.systems);
+  b.dictionary =
+      ";;; GRID's 51 words from CMUdict (Carnegie Mellon University, BSD licence; Debian's\n"
+      ";;; pocketsphinx-en-us cmudict-en-us.dict), stress removed.\n" +
+      dict.ToText();
+  b.training_json = js.str();
+  b.attribution = std::string(kGridAttribution) +
+                  "\nPronunciations: CMUdict, Carnegie Mellon University (BSD licence).";
+  SaveBundle(b, a.out);
+  std::fprintf(stderr, "wrote %s: %zu systems; front ends %s, models %s, total %s\n",
+               a.out.c_str(), b.systems.size(), Duration(fe_seconds).c_str(),
+               Duration(model_seconds).c_str(), Duration(elapsed()).c_str());
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Args a;
+  a.train.num_threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    if (arg == "-h" || arg == "--help") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    }
+    if (arg == "--flat-start") {
+      a.flat_start = true;
+      continue;
+    }
+    if (i + 1 >= argc) return Usage(arg + " needs a value");
+    const char* v = argv[++i];
+    auto need_int = [&](int lo, int hi, int* out) {
+      if (!ParseInt(v, lo, hi, out)) {
+        throw std::invalid_argument(arg + " wants a whole number from " + std::to_string(lo) +
+                                    " to " + std::to_string(hi) + ", not '" + v + "'");
+      }
+    };
+    try {
+      if (arg == "--data") a.data = v;
+      else if (arg == "--list") a.list = v;
+      else if (arg == "--val") a.val = v;
+      else if (arg == "--out") a.out = v;
+      else if (arg == "--cache") a.cache = v;
+      else if (arg == "--appearance") a.appearance = v;
+      else if (arg == "--dict") a.dict = v;
+      else if (arg == "--audio-data") a.audio_data = v;
+      else if (arg == "--audio-list") a.audio_list = v;
+      else if (arg == "--limit") need_int(1, 1 << 30, &a.limit);
+      else if (arg == "--val-limit") need_int(1, 1 << 30, &a.val_limit);
+      else if (arg == "--per-sentence") need_int(1, 1000, &a.per_sentence);
+      else if (arg == "--states") need_int(1, 16, &a.train.states_per_unit);
+      else if (arg == "--max-components") need_int(1, 1024, &a.train.max_components);
+      else if (arg == "--max-iterations") need_int(1, 1000, &a.train.max_iterations);
+      else if (arg == "--threads") need_int(1, 256, &a.train.num_threads);
+      else if (arg == "--tolerance") {
+        char* end = nullptr;
+        a.train.tolerance = std::strtod(v, &end);
+        if (end == v || *end != '\0' || !(a.train.tolerance >= 0.0)) {
+          return Usage("--tolerance wants a number >= 0, not '" + std::string(v) + "'");
+        }
+      } else if (arg == "--systems") {
+        std::stringstream ss(v);
+        std::string name;
+        while (std::getline(ss, name, ',')) {
+          chmm::FindSystem(name);  // throws naming the valid ones
+          a.systems.push_back(name);
+        }
+        if (a.systems.empty()) return Usage("--systems is empty");
+      } else {
+        return Usage("unknown option " + arg);
+      }
+    } catch (const std::exception& e) {
+      return Usage(e.what());
+    }
+  }
+  if (a.data.empty() || a.list.empty() || a.val.empty() || a.out.empty()) {
+    return Usage("--data, --list, --val and --out are required");
+  }
+  if (a.audio_data.empty() != a.audio_list.empty()) {
+    return Usage("--audio-data and --audio-list go together");
+  }
+  try {
+    return Run(a);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "chmm-train: %s\n", e.what());
+    return 1;
+  }
+}

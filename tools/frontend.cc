@@ -1,0 +1,231 @@
+// The front ends over whole files, with a cache (see frontend.h).
+#include "frontend.h"
+
+#include <sys/stat.h>
+
+#include <atomic>
+#include <cstring>
+#include <exception>
+#include <filesystem>
+#include <mutex>
+#include <stdexcept>
+#include <thread>
+
+#include "chmm-media.h"
+#include "chmm/fileutil.h"
+#include "chmm/mfcc.h"
+#include "chmm/resample.h"
+
+namespace chmm::tools {
+
+namespace {
+
+// Bump when the MFCC or the tracker/crop change what they produce: old cache files are then
+// recomputed, not reused.
+constexpr uint32_t kCacheVersion = 1;
+constexpr char kCacheMagic[8] = {'C', 'H', 'M', 'M', 'F', 'E', 'C', '1'};
+
+uint64_t Fnv(const std::string& s) {
+  uint64_t h = 14695981039346656037ULL;
+  for (unsigned char c : s) {
+    h ^= c;
+    h *= 1099511628211ULL;
+  }
+  return h;
+}
+
+template <typename T>
+void Put(std::string* s, T v) {
+  s->append(reinterpret_cast<const char*>(&v), sizeof v);  // this machine's order: a local cache
+}
+template <typename T>
+bool Get(const std::string& s, size_t* at, T* v) {
+  if (*at + sizeof(T) > s.size()) return false;
+  std::memcpy(v, s.data() + *at, sizeof(T));
+  *at += sizeof(T);
+  return true;
+}
+
+// What identifies the source: its size and modification time.
+std::string SourceKey(const std::string& path) {
+  struct stat st;
+  if (stat(path.c_str(), &st) != 0) return "";
+  return std::to_string(st.st_size) + ":" + std::to_string(st.st_mtim.tv_sec) + "." +
+         std::to_string(st.st_mtim.tv_nsec);
+}
+
+std::string SerializeCache(const SentenceFrontEnd& fe, const std::string& key) {
+  std::string s(kCacheMagic, 8);
+  Put(&s, kCacheVersion);
+  Put(&s, static_cast<uint32_t>(key.size()));
+  s += key;
+  Put(&s, static_cast<uint32_t>(fe.mfcc.rows()));
+  Put(&s, static_cast<uint32_t>(fe.mfcc.cols()));
+  s.append(reinterpret_cast<const char*>(fe.mfcc.data()), fe.mfcc.size() * sizeof(float));
+  Put(&s, static_cast<uint32_t>(fe.video_frames));
+  Put(&s, static_cast<uint32_t>(fe.crop_width));
+  Put(&s, static_cast<uint32_t>(fe.crop_height));
+  Put(&s, static_cast<uint32_t>(fe.untracked));
+  s.append(reinterpret_cast<const char*>(fe.crops.data()), fe.crops.size());
+  Put(&s, Fnv(s));
+  return s;
+}
+
+// False when the cache file is stale, of another version or damaged (then it is recomputed).
+bool ParseCache(const std::string& s, const std::string& key, SentenceFrontEnd* fe) {
+  if (s.size() < 8 + 8 || s.compare(0, 8, kCacheMagic, 8) != 0) return false;
+  uint64_t stored = 0;
+  std::memcpy(&stored, s.data() + s.size() - 8, 8);
+  if (stored != Fnv(s.substr(0, s.size() - 8))) return false;
+  size_t at = 8;
+  uint32_t version = 0, key_len = 0, rows = 0, cols = 0, n = 0, w = 0, h = 0, untracked = 0;
+  if (!Get(s, &at, &version) || version != kCacheVersion || !Get(s, &at, &key_len)) return false;
+  if (at + key_len > s.size() || s.compare(at, key_len, key) != 0) return false;
+  at += key_len;
+  if (!Get(s, &at, &rows) || !Get(s, &at, &cols) || cols != 39 || rows > 1000000) return false;
+  const size_t mfcc_bytes = size_t{rows} * cols * sizeof(float);
+  if (at + mfcc_bytes > s.size()) return false;
+  fe->mfcc.resize(rows, cols);
+  std::memcpy(fe->mfcc.data(), s.data() + at, mfcc_bytes);
+  at += mfcc_bytes;
+  if (!Get(s, &at, &n) || !Get(s, &at, &w) || !Get(s, &at, &h) || !Get(s, &at, &untracked)) {
+    return false;
+  }
+  const size_t crop_bytes = size_t{n} * w * h * 3;
+  if (w > 4096 || h > 4096 || n > 1000000 || at + crop_bytes + 8 != s.size()) return false;
+  fe->video_frames = static_cast<int>(n);
+  fe->crop_width = static_cast<int>(w);
+  fe->crop_height = static_cast<int>(h);
+  fe->untracked = static_cast<int>(untracked);
+  fe->crops.assign(s.begin() + static_cast<std::ptrdiff_t>(at),
+                   s.begin() + static_cast<std::ptrdiff_t>(at + crop_bytes));
+  fe->from_cache = true;
+  return true;
+}
+
+SentenceFrontEnd Compute(const std::string& id, const std::string& path, MouthTracker* tracker) {
+  SentenceFrontEnd fe;
+  fe.id = id;
+  const std::vector<float> audio = media::DecodeAudio(path, 16000);
+  int64_t frames = 0;
+  const std::vector<float> mfcc = ComputeMfcc(MfccOptions(), audio.data(), audio.size(), &frames);
+  if (frames < 1) throw std::runtime_error(path + ": audio too short for one MFCC frame");
+  fe.mfcc = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+      mfcc.data(), frames, static_cast<Eigen::Index>(mfcc.size() / frames));
+
+  const CropSpec spec;
+  fe.crop_width = spec.width;
+  fe.crop_height = spec.height;
+  const size_t crop_bytes = size_t(spec.width) * spec.height * 3;
+  std::vector<bool> found;
+  tracker->Reset();
+  media::ForEachVideoFrame(path, [&](const media::VideoFrame& f) {
+    const MouthObservation obs =
+        tracker->Track(ImageView::Rgb(f.rgb.data(), f.width, f.height, f.width * 3), f.pts_ns);
+    if (obs.found) {
+      const std::vector<uint8_t> crop =
+          ExtractMouthCrop(f.rgb.data(), f.width, f.height, f.width * 3, obs, spec);
+      fe.crops.insert(fe.crops.end(), crop.begin(), crop.end());
+    } else {
+      fe.crops.resize(fe.crops.size() + crop_bytes, 0);
+    }
+    found.push_back(obs.found);
+    return true;
+  });
+  fe.video_frames = static_cast<int>(found.size());
+  // Lost frames hold the nearest tracked frame's crop (earlier one on a tie).
+  int first_found = -1;
+  for (int i = 0; i < fe.video_frames; ++i) {
+    if (found[i]) {
+      first_found = i;
+      break;
+    }
+  }
+  if (first_found < 0) throw std::runtime_error(path + ": the mouth was found in no video frame");
+  for (int i = 0; i < fe.video_frames; ++i) {
+    if (found[i]) continue;
+    ++fe.untracked;
+    int best = -1;
+    for (int d = 1; best < 0; ++d) {
+      if (i - d >= 0 && found[i - d]) best = i - d;
+      else if (i + d < fe.video_frames && found[i + d]) best = i + d;
+    }
+    std::memcpy(fe.crops.data() + size_t(i) * crop_bytes, fe.crops.data() + size_t(best) * crop_bytes,
+                crop_bytes);
+  }
+  return fe;
+}
+
+}  // namespace
+
+std::vector<SentenceFrontEnd> RunFrontEnds(const Corpus& corpus, const std::vector<std::string>& ids,
+                                           const FrontEndOptions& opts) {
+  media::EnsureGstInit();
+  if (!opts.cache_dir.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(opts.cache_dir, ec);
+    if (!IsDirectory(opts.cache_dir)) {
+      throw std::runtime_error(opts.cache_dir + ": cannot create the cache folder");
+    }
+  }
+  std::vector<SentenceFrontEnd> out(ids.size());
+  std::atomic<size_t> next{0};
+  std::atomic<int> done{0};
+  std::mutex progress_lock;
+  const int threads = std::max(1, std::min<int>(opts.num_threads, static_cast<int>(ids.size())));
+  std::vector<std::exception_ptr> errors(threads);
+  auto work = [&](int w) {
+    try {
+      std::unique_ptr<MouthTracker> tracker;
+      for (size_t i = next++; i < ids.size(); i = next++) {
+        const std::string path = corpus.MediaPath(ids[i]);
+        const std::string key = SourceKey(path);
+        const std::string cache =
+            opts.cache_dir.empty() ? "" : opts.cache_dir + "/" + ids[i] + ".fe";
+        bool ok = false;
+        if (!cache.empty() && FileExists(cache)) {
+          ok = ParseCache(ReadFileBytes(cache), key, &out[i]);
+          out[i].id = ids[i];
+        }
+        if (!ok) {
+          if (!tracker) tracker = std::make_unique<MouthTracker>();
+          out[i] = Compute(ids[i], path, tracker.get());
+          if (!cache.empty()) WriteFileAtomic(cache, SerializeCache(out[i], key));
+        }
+        const int d = ++done;
+        if (opts.progress) {
+          std::lock_guard<std::mutex> lock(progress_lock);
+          opts.progress(d, static_cast<int>(ids.size()));
+        }
+        if (errors[w]) return;
+      }
+    } catch (...) {
+      errors[w] = std::current_exception();
+      next = ids.size();  // the others stop too
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int w = 1; w < threads; ++w) pool.emplace_back(work, w);
+  work(0);
+  for (std::thread& t : pool) t.join();
+  for (const std::exception_ptr& e : errors) {
+    if (e) std::rethrow_exception(e);
+  }
+  return out;
+}
+
+Eigen::MatrixXf VisualFeatures(const AppearanceModel& model, const SentenceFrontEnd& fe) {
+  if (fe.crop_width != model.Width() || fe.crop_height != model.Height()) {
+    throw std::runtime_error(fe.id + ": crops are " + std::to_string(fe.crop_width) + " x " +
+                             std::to_string(fe.crop_height) + ", the appearance model's " +
+                             std::to_string(model.Width()) + " x " + std::to_string(model.Height()));
+  }
+  Eigen::MatrixXf video(fe.video_frames, model.FeatureDim());
+  const size_t crop_bytes = size_t(fe.crop_width) * fe.crop_height * 3;
+  for (int i = 0; i < fe.video_frames; ++i) {
+    video.row(i) = model.Project(fe.crops.data() + size_t(i) * crop_bytes).transpose();
+  }
+  return VideoToAudioRate(video, fe.mfcc.rows());
+}
+
+}  // namespace chmm::tools
