@@ -68,3 +68,49 @@ print()
 print(f"median of {len(ms)} runs")
 PY
 fi
+
+# Training (opt-in: about 15 minutes): chmm-train on the 800 training sentences with validation on
+# val.txt, twice in this run: cold (a fresh front-end cache, so every sentence is decoded and
+# tracked) and warm (the cache reused), both cores. Reported against the 10-minute budget of the
+# models issue.
+if [ "${CHMM_BENCH_TRAIN:-0}" = 1 ] && [ -x "$BUILD/tools/chmm-train" ]; then
+  GRID="${CHMM_GRID_DIR:-../shared/data/grid-s1}"
+  for run in cold warm; do
+    # Wall time and peak memory of the child, without depending on GNU time being installed.
+    python3 - "$tmp/train-$run.time" "$BUILD/tools/chmm-train" --data "$GRID" --list train.txt \
+      --val val.txt --out "$tmp/bundle-$run" --cache "$tmp/cache" 2> "$tmp/train-$run.log" <<'PY'
+import resource, subprocess, sys, time
+start = time.time()
+status = subprocess.call(sys.argv[2:])
+wall = time.time() - start
+rss_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+open(sys.argv[1], "w").write(f"{wall} {rss_kb}\n")
+sys.exit(status)
+PY
+    cp "$tmp/bundle-$run/training.json" "$tmp/train-$run.json"
+  done
+  python3 - "$tmp" <<'PY'
+import json, sys
+d = sys.argv[1]
+print()
+print("# Training (chmm-train, 800 train sentences, 50 validation, both cores)")
+print()
+print("| run | front ends (s) | models (s) | wall total (s) | peak RSS (MB) | total / 600 s budget |")
+print("|---|---|---|---|---|---|")
+for run in ("cold", "warm"):
+    j = json.load(open(f"{d}/train-{run}.json"))
+    wall, rss = open(f"{d}/train-{run}.time").read().split()
+    print(f"| {run} | {j['front_end_seconds']:.0f} | {j['model_seconds']:.0f} | {float(wall):.0f} | "
+          f"{int(rss) / 1024:.0f} | {float(wall) / 600:.2f} |")
+j = json.load(open(f"{d}/train-warm.json"))
+print()
+print("| model | seconds (warm run) | components a state (audio / visual) | log-likelihood per frame, first -> last iteration | non-decreasing |")
+print("|---|---|---|---|---|")
+for group in ("single_modality", "systems"):
+    for name, r in j[group].items():
+        ll = r["log_likelihood"]
+        mono = all(b >= a for a, b in zip(ll, ll[1:]))
+        print(f"| {name} | {r['seconds']:.0f} | {r['audio_components']} / {r['visual_components']} | "
+              f"{ll[0]:.2f} -> {ll[-1]:.2f} ({len(ll)}) | {'yes' if mono else 'NO'} |")
+PY
+fi

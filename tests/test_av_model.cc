@@ -391,7 +391,9 @@ TEST(AvTraining, InitialisationAndSplittingOnValidation) {
   EXPECT_EQ(rec.stages.back().components, rec.stages[best].components);
   EXPECT_EQ(m.NumComponents(Feature::kAudio), rec.stages[best].components);
   const size_t last_split = rec.stages.size() - 2;
-  if (rec.stages[last_split].components < opts.max_components) EXPECT_NE(last_split, best);
+  if (rec.stages[last_split].components < opts.max_components) {
+    EXPECT_NE(last_split, best);
+  }
   EXPECT_TRUE(std::isfinite(rec.val_log_likelihood));
 }
 

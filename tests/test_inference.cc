@@ -514,5 +514,52 @@ TEST(CoupledInference, RefusesBadInput) {
                std::invalid_argument);
 }
 
+// The fast scaled-probability forward-backward against the log-space one, on ordinary lattices, on
+// lattices whose emissions differ by thousands of nats between states (where the scaled path
+// falls back by itself), and on a long one.
+TEST(ScaledInference, AgreesWithLogSpace) {
+  InferenceOptions log_space;
+  log_space.scaled = false;
+  std::mt19937 rng(21);
+  for (int trial = 0; trial < 40; ++trial) {
+    const int frames = 5 + trial, states = 1 + trial % 9;
+    Eigen::MatrixXd ll = RandomLoglik(frames, states, &rng, -50.0 * trial);
+    if (trial % 4 == 3) ll.col(states - 1) -= Eigen::VectorXd::Constant(frames, 3000.0);
+    if (trial % 5 == 4) ll(frames / 2, 0) -= 2000.0;
+    const ChainTransitions tr = RandomChain(states, &rng);
+    const ChainPosteriors f = ForwardBackward(ll, tr);
+    const ChainPosteriors g = ForwardBackward(ll, tr, log_space);
+    ASSERT_EQ(f.ok, g.ok) << trial;
+    if (!g.ok) continue;
+    EXPECT_NEAR(f.log_likelihood, g.log_likelihood, 1e-9 * std::fabs(g.log_likelihood)) << trial;
+    EXPECT_LT((f.gamma - g.gamma).cwiseAbs().maxCoeff(), 1e-9) << trial;
+    EXPECT_LT((f.stay_counts - g.stay_counts).cwiseAbs().maxCoeff(), 1e-8) << trial;
+    EXPECT_LT((f.advance_counts - g.advance_counts).cwiseAbs().maxCoeff(), 1e-8) << trial;
+  }
+  for (int trial = 0; trial < 30; ++trial) {
+    const int frames = 6 + trial, sa = 1 + trial % 6, sv = std::max(1, sa - 1 + trial % 3);
+    Eigen::MatrixXd la = RandomLoglik(frames, sa, &rng), lv = RandomLoglik(frames, sv, &rng);
+    if (trial % 3 == 2) lv.col(0) -= Eigen::VectorXd::Constant(frames, 5000.0);
+    const CoupledTransitions tr = RandomCoupled(sa, sv, &rng);
+    const CoupledPosteriors f = CoupledForwardBackward(la, lv, tr);
+    const CoupledPosteriors g = CoupledForwardBackward(la, lv, tr, log_space);
+    ASSERT_EQ(f.ok, g.ok) << trial;
+    if (!g.ok) continue;
+    EXPECT_NEAR(f.log_likelihood, g.log_likelihood, 1e-9 * std::fabs(g.log_likelihood)) << trial;
+    EXPECT_LT((f.gamma_a - g.gamma_a).cwiseAbs().maxCoeff(), 1e-9) << trial;
+    EXPECT_LT((f.gamma_v - g.gamma_v).cwiseAbs().maxCoeff(), 1e-9) << trial;
+    EXPECT_LT((f.stay_counts_a - g.stay_counts_a).cwiseAbs().maxCoeff(), 1e-8) << trial;
+    EXPECT_LT((f.advance_counts_v - g.advance_counts_v).cwiseAbs().maxCoeff(), 1e-8) << trial;
+  }
+  std::mt19937 rng2(22);
+  const Eigen::MatrixXd longll = RandomLoglik(3000, 60, &rng2, -1e4);
+  const ChainTransitions tr = RandomChain(60, &rng2);
+  const ChainPosteriors f = ForwardBackward(longll, tr);
+  const ChainPosteriors g = ForwardBackward(longll, tr, log_space);
+  ASSERT_TRUE(f.ok);
+  EXPECT_NEAR(f.log_likelihood, g.log_likelihood, 1e-9 * std::fabs(g.log_likelihood));
+  EXPECT_LT((f.gamma - g.gamma).cwiseAbs().maxCoeff(), 1e-8);
+}
+
 }  // namespace
 }  // namespace chmm

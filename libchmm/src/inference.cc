@@ -291,6 +291,102 @@ LatticePosteriors RunForwardBackward(const Lattice& lat) {
   return out;
 }
 
+// The same in scaled probabilities (Rabiner's scaling, in the linear domain), which needs a few
+// exp and log a state and frame instead of one of each an edge: alpha_hat(t) sums to 1 with
+// s(t) = log of what was divided out (s(t) = shift + log c: the largest log term of the frame, so
+// no exp overflows, and the remaining sum); beta_hat is scaled so that gamma = alpha_hat * beta_hat.
+// Far-fetched lattices can still underflow here (an end state with a forward share below 1e-300,
+// an emission hundreds of nats above its state's forward weight); then it returns false and the
+// caller uses the log-space recursion above, so the answer never depends on the shortcut.
+bool RunForwardBackwardScaled(const Lattice& lat, LatticePosteriors* out) {
+  const int frames = static_cast<int>(lat.emission.rows());
+  const int n = lat.num_states;
+  const RowMatrix& em = lat.emission;
+  std::vector<double> p(lat.edges.size());
+  for (size_t k = 0; k < lat.edges.size(); ++k) p[k] = std::exp(lat.edges[k].logp);
+  if (em(0, lat.start) == kNegInf) return false;
+
+  RowMatrix alpha = RowMatrix::Zero(frames, n);
+  Eigen::VectorXd s(frames);
+  alpha(0, lat.start) = 1.0;
+  s(0) = em(0, lat.start);
+  Eigen::VectorXd a(n), la(n);
+  for (int t = 1; t < frames; ++t) {
+    double shift = kNegInf;
+    for (int m = 0; m < n; ++m) {
+      double sum = 0.0;
+      for (int k : lat.in_edges[m]) sum += alpha(t - 1, lat.edges[k].from) * p[k];
+      a(m) = sum;
+      la(m) = (sum > 0.0 && em(t, m) != kNegInf) ? em(t, m) + std::log(sum) : kNegInf;
+      shift = std::max(shift, la(m));
+    }
+    if (shift == kNegInf) return false;
+    double c = 0.0;
+    for (int m = 0; m < n; ++m) {
+      if (la(m) == kNegInf) continue;
+      alpha(t, m) = std::exp(la(m) - shift);
+      c += alpha(t, m);
+    }
+    alpha.row(t) /= c;
+    s(t) = shift + std::log(c);
+  }
+  const double end_share = alpha(frames - 1, lat.end);
+  if (!(end_share > 1e-300) || lat.exit_logp == kNegInf) return false;
+
+  // ehat(t, m) = exp(emission - s(t)): the emission's share of frame t's normaliser.
+  RowMatrix ehat = RowMatrix::Zero(frames, n);
+  for (int t = 1; t < frames; ++t) {
+    for (int m = 0; m < n; ++m) {
+      if (em(t, m) == kNegInf) continue;
+      const double x = em(t, m) - s(t);
+      if (x > 700.0) return false;
+      ehat(t, m) = std::exp(x);
+    }
+  }
+  RowMatrix beta = RowMatrix::Zero(frames, n);
+  beta(frames - 1, lat.end) = 1.0 / end_share;
+  for (int t = frames - 2; t >= 0; --t) {
+    for (int m = 0; m < n; ++m) {
+      if (alpha(t, m) == 0.0) continue;
+      double b = 0.0;
+      for (int k : lat.out_edges[m]) {
+        const int to = lat.edges[k].to;
+        b += p[k] * ehat(t + 1, to) * beta(t + 1, to);
+      }
+      beta(t, m) = b;
+    }
+  }
+  RowMatrix gamma = alpha.cwiseProduct(beta);
+  for (int t = 0; t < frames; ++t) {
+    const double total = gamma.row(t).sum();
+    if (!(std::fabs(total - 1.0) < 1e-6)) return false;  // underflow or overflow somewhere
+  }
+  out->gamma = std::move(gamma);
+  out->slot_counts = Eigen::VectorXd::Zero(lat.num_slots);
+  for (size_t k = 0; k < lat.edges.size(); ++k) {
+    const Edge& edge = lat.edges[k];
+    double c = 0.0;
+    for (int t = 1; t < frames; ++t) {
+      c += alpha(t - 1, edge.from) * ehat(t, edge.to) * beta(t, edge.to);
+    }
+    c *= p[k];
+    if (edge.slot_a >= 0) out->slot_counts(edge.slot_a) += c;
+    if (edge.slot_b >= 0) out->slot_counts(edge.slot_b) += c;
+  }
+  for (int slot : lat.exit_slots) out->slot_counts(slot) += 1.0;
+  out->ok = true;
+  out->log_likelihood = s.sum() + std::log(end_share) + lat.exit_logp;
+  return true;
+}
+
+LatticePosteriors ForwardBackwardOf(const Lattice& lat, bool scaled) {
+  if (scaled && lat.start >= 0) {
+    LatticePosteriors out;
+    if (RunForwardBackwardScaled(lat, &out)) return out;
+  }
+  return RunForwardBackward(lat);
+}
+
 // The best state sequence of the lattice (empty when there is none) and its log probability.
 std::vector<int> RunViterbi(const Lattice& lat, double* log_prob) {
   *log_prob = kNegInf;
@@ -346,7 +442,7 @@ std::vector<int> RunViterbi(const Lattice& lat, double* log_prob) {
 ChainPosteriors ForwardBackward(const Eigen::MatrixXd& loglik, const ChainTransitions& trans,
                                 const InferenceOptions& opts) {
   const Lattice lat = ChainLattice(loglik, trans, opts);
-  const LatticePosteriors post = RunForwardBackward(lat);
+  const LatticePosteriors post = ForwardBackwardOf(lat, opts.scaled);
   const int s_count = lat.num_states;
   ChainPosteriors out;
   out.ok = post.ok;
@@ -375,7 +471,7 @@ CoupledPosteriors CoupledForwardBackward(const Eigen::MatrixXd& loglik_a,
                                          const CoupledTransitions& trans,
                                          const InferenceOptions& opts) {
   const Lattice lat = CoupledLattice(loglik_a, loglik_v, trans, opts);
-  const LatticePosteriors post = RunForwardBackward(lat);
+  const LatticePosteriors post = ForwardBackwardOf(lat, opts.scaled);
   const int frames = static_cast<int>(loglik_a.rows());
   const int sa = trans.num_audio_states;
   const int sv = trans.num_visual_states;

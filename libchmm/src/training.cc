@@ -498,6 +498,41 @@ TrainedSystems TrainSystems(const RecipeOptions& ropts, const std::vector<AvUtte
     }
     TrainingRecord rec;
     rec.name = spec.name;
+    if (spec.structure == Structure::kFhmm) {
+      // The FHMM's posterior factorises (each stream depends on its own chain), so its EM is the
+      // two chains' EMs side by side, and those have just run: the audio-hmm's and the visual
+      // HMM's final stages. Running them again would repeat the same computation. Its per-frame
+      // log-likelihood is their sum; a chain that converged first keeps its last value.
+      const TrainingRecord& ra = out.records[0];
+      const TrainingRecord* rv = nullptr;
+      for (const TrainingRecord& r : out.records) {
+        if (r.name == vis.name) rv = &r;
+      }
+      StageRecord stage;
+      stage.components = std::max(m.NumComponents(Feature::kAudio), m.NumComponents(Feature::kVisual));
+      const size_t n = std::max(ra.log_likelihood.size(), rv->log_likelihood.size());
+      for (size_t i = 0; i < n; ++i) {
+        stage.log_likelihood.push_back(
+            ra.log_likelihood[std::min(i, ra.log_likelihood.size() - 1)] +
+            rv->log_likelihood[std::min(i, rv->log_likelihood.size() - 1)]);
+      }
+      stage.converged = ra.stages.back().converged && rv->stages.back().converged;
+      stage.val_log_likelihood = AverageLogLikelihood(m, val, opts.num_threads);
+      Log(opts, spec.name + ": the chains of audio-hmm and " + vis.name + ", validation " +
+                    Fixed(stage.val_log_likelihood, 4) + " per frame");
+      rec.stages.push_back(stage);
+      rec.chosen = 0;
+      rec.log_likelihood = stage.log_likelihood;
+      rec.val_log_likelihood = stage.val_log_likelihood;
+      rec.audio_components = m.NumComponents(Feature::kAudio);
+      rec.visual_components = m.NumComponents(Feature::kVisual);
+      rec.utterances = static_cast<int>(train.size());
+      rec.impossible = impossible;
+      rec.seconds = Seconds(start);
+      out.systems.push_back(std::move(m));
+      out.records.push_back(std::move(rec));
+      continue;
+    }
     StageRecord stage = RunEm(opts, train, floors, &m);
     stage.val_log_likelihood = AverageLogLikelihood(m, val, opts.num_threads);
     rec.stages.push_back(stage);

@@ -67,6 +67,10 @@ struct InferenceOptions {
   bool final_exit = true;
   // CoupledForwardBackward only: fill gamma_meta (T x 3 S_a).
   bool meta_posteriors = false;
+  // Forward-backward in scaled probabilities (fast), falling back by itself to the log-space
+  // recursion when a lattice would underflow there; false: log space throughout (the reference
+  // the tests compare the fast path with). Viterbi is always in log space.
+  bool scaled = true;
 };
 
 // One left-to-right chain of S states: log P(stay) and log P(advance) of every state, S values

@@ -159,9 +159,10 @@ struct RecipeOptions {
 // Trains the single-modality HMMs the systems are built from (audio-hmm, visual-hmm-ph,
 // visual-hmm-vi as needed) with splitting, then each system: ph-hmm with its own splitting; the
 // others at the audio and visual mixture counts chosen for the single-modality HMMs, initialised
-// from them (MSHMM: the chain and densities of both; FHMM: the two chains; CHMM: the two chains
-// with their P(stay) in every column Eq. 19 allows, then a Viterbi pass of the coupled model for
-// the 3-D tables) and trained by their own EM.
+// from them (MSHMM: the chain and densities of both; CHMM: the two chains with their P(stay) in
+// every column Eq. 19 allows, then a Viterbi pass of the coupled model for the 3-D tables) and
+// trained by their own EM. An FHMM is the two single-modality HMMs as its chains: its EM is theirs
+// side by side (the posterior factorises), so its record sums their final stages.
 TrainedSystems TrainSystems(const RecipeOptions& opts, const std::vector<AvUtterance>& train,
                             const std::vector<AvUtterance>& val);
 
