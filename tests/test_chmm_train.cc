@@ -10,6 +10,7 @@
 #include "chmm/bundle.h"
 #include "chmm/corpus.h"
 #include "chmm/fileutil.h"
+#include "chmm/units.h"
 #include "testutil.h"
 
 namespace chmm {
@@ -62,15 +63,28 @@ TEST(ChmmTrain, TrainsEverySystemOnGrid) {
     ASSERT_FALSE(s.empty());
     for (size_t i = 1; i < s.size(); ++i) EXPECT_GE(s[i], s[i - 1]) << js;
   }
-  // A second run takes the front ends from the cache and trains the same models.
+  // A second run takes the front ends from the cache and trains the same models; with the second
+  // stage, the audio densities are then re-trained on more audio and the 3-D tables kept.
+  const std::string extra = d + "/extra.txt";
+  WriteFileAtomic(extra, "bbaf2n\nbbaf3s\nbbaf4p\n");
   const test::ToolRun again =
       Exec("--data " + Quote(grid) + " --list train.txt --limit 16 --val val.txt --val-limit 4" +
            " --max-components 2 --max-iterations 3 --per-sentence 2 --systems ph-chmm --out " +
-           Quote(d + "/bundle2") + " --cache " + Quote(d + "/cache"));
+           Quote(d + "/bundle2") + " --cache " + Quote(d + "/cache") + " --audio-data " +
+           Quote(grid) + " --audio-list " + Quote(extra));
   ASSERT_EQ(again.status, 0) << again.err;
   const Bundle b2 = LoadBundle(d + "/bundle2");
   ASSERT_EQ(b2.systems.size(), 1u);
-  EXPECT_EQ(b2.System("ph-chmm").chains[0].stay, b.System("ph-chmm").chains[0].stay);
+  const AvModel& c1 = b.System("ph-chmm");
+  const AvModel& c2 = b2.System("ph-chmm");
+  EXPECT_EQ(c2.chains[0].stay, c1.chains[0].stay);
+  EXPECT_EQ(c2.chains[1].stay, c1.chains[1].stay);
+  const int b_state = PhonemeIndex("B") * 3;
+  EXPECT_EQ(c2.chains[1].streams[0].gmms[b_state].means(),
+            c1.chains[1].streams[0].gmms[b_state].means());
+  EXPECT_NE(c2.chains[0].streams[0].gmms[b_state].means(),
+            c1.chains[0].streams[0].gmms[b_state].means());
+  EXPECT_NE(b2.training_json.find("\"second_stage\""), std::string::npos);
 }
 
 TEST(ChmmTrain, BadInputsAreOneLineErrors) {

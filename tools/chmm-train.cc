@@ -224,9 +224,10 @@ int Run(const Args& a) {
     ao.num_threads = a.train.num_threads;
     appearance = trainer.Train(ao);
     appearance.set_attribution(kGridAttribution);
-    std::fprintf(stderr, "appearance model: %lld crops, %.1f%% of the variance in %d coefficients\n",
-                 static_cast<long long>(trainer.NumCrops()), 100.0 * appearance.VariancePreserved(),
-                 appearance.FeatureDim());
+    std::fprintf(stderr,
+                 "[%s] appearance model: %lld crops, %.1f%% of the variance in %d coefficients\n",
+                 Duration(elapsed()).c_str(), static_cast<long long>(trainer.NumCrops()),
+                 100.0 * appearance.VariancePreserved(), appearance.FeatureDim());
   }
 
   std::vector<AvUtterance> train, val;
@@ -243,13 +244,33 @@ int Run(const Args& a) {
 
   RecipeOptions ro;
   ro.train = a.train;
+  // On a terminal, a bar with ETA under the log lines; elsewhere the lines alone.
+  const bool tty = isatty(2);
+  const double models_begin = elapsed();
+  double fraction = 0.0;
+  auto bar = [&] {
+    const double spent = elapsed() - models_begin;
+    const double eta = fraction > 0.0 ? spent * (1.0 - fraction) / fraction : 0.0;
+    const int width = 30, filled = static_cast<int>(width * fraction);
+    std::fprintf(stderr, "\rtraining [%s%s] %3.0f%%, ETA %s   ", std::string(filled, '#').c_str(),
+                 std::string(width - filled, '.').c_str(), 100.0 * fraction,
+                 Duration(eta).c_str());
+  };
+  TrainingProgress progress([&](double f) {
+    fraction = f;
+    if (tty) bar();
+  });
+  ro.train.progress = &progress;
   ro.train.log = [&](const std::string& line) {
-    std::fprintf(stderr, "[%s] %s\n", Duration(elapsed()).c_str(), line.c_str());
+    std::fprintf(stderr, "%s[%s] %s\n", tty ? "\r\033[K" : "", Duration(elapsed()).c_str(),
+                 line.c_str());
+    if (tty) bar();
   };
   ro.systems = a.systems;
   ro.flat_start = flat;
   const double models_start = elapsed();
   TrainedSystems trained = TrainSystems(ro, train, val);
+  if (tty) std::fprintf(stderr, "\r\033[K");
 
   std::vector<std::pair<std::string, StageRecord>> second;
   if (!a.audio_data.empty()) {

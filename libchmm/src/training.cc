@@ -84,6 +84,28 @@ std::vector<PhonemeId> LabelsFromWords(const std::vector<WordSegment>& words,
   return out;
 }
 
+void TrainingProgress::Advance(double units) {
+  done_ += units;
+  if (report_) report_(fraction());
+}
+
+namespace {
+
+// The cost of one E step of `model`, in units of one audio E step.
+double StepCost(const AvModel& m) {
+  double dims = 0.0;
+  for (const ChainParams& c : m.chains) {
+    for (const StreamParams& s : c.streams) dims += m.FeatureDim(s.feature);
+  }
+  return dims / 39.0;
+}
+
+void Advance(const TrainOptions& opts, double units) {
+  if (opts.progress != nullptr) opts.progress->Advance(units);
+}
+
+}  // namespace
+
 std::string TrainOptions::Validate() const {
   if (states_per_unit < 1 || states_per_unit > 16) return "states per unit must be 1..16";
   if (max_iterations < 1) return "max_iterations must be >= 1";
@@ -216,10 +238,12 @@ void InitialiseFromAlignment(const TrainOptions& opts, const std::vector<AvUtter
   AvUpdateOptions up = opts.update;
   up.transition_prior = 1.0;
   UpdateAvModel(up, acc, floors, model);
+  Advance(opts, StepCost(*model));
   for (int it = 0; it < opts.viterbi_iterations; ++it) {
     const AvAccumulator vacc =
         AccumulateAll(*model, utts, AvAccumulator::Mode::kViterbi, opts.num_threads);
     UpdateAvModel(up, vacc, floors, model);
+    Advance(opts, StepCost(*model));
     Log(opts, model->name + " Viterbi initialisation " + std::to_string(it + 1) + ": best path " +
                   Fixed(vacc.log_likelihood() / std::max<int64_t>(1, vacc.frames()), 3) +
                   " per frame");
@@ -288,9 +312,11 @@ StageRecord RunEm(const TrainOptions& opts, const std::vector<AvUtterance>& trai
     Log(opts, model->name + " iteration " + std::to_string(monitor.history().size()) +
                   ": log-likelihood " + Fixed(ll, 4) + " per frame" +
                   (std::isnan(prev) ? "" : " (+" + Fixed(ll - prev, 4) + ")"));
+    Advance(opts, StepCost(*model));
     if (monitor.Done()) break;
     UpdateAvModel(opts.update, acc, floors, model);
   }
+  Advance(opts, StepCost(*model) * (opts.max_iterations - static_cast<int>(monitor.history().size())));
   rec.log_likelihood = monitor.history();
   rec.converged = monitor.Converged();
   rec.val_log_likelihood = kNaN;
@@ -325,6 +351,11 @@ TrainingRecord TrainWithSplitting(const TrainOptions& opts, Feature feature,
     best_val = s.val_log_likelihood;
     best_stage = static_cast<int>(rec.stages.size()) - 1;
   }
+  // Stages not run because splitting stopped early count as done.
+  int planned_stages = 1;
+  for (int k = 2; k <= opts.max_components; k *= 2) ++planned_stages;
+  Advance(opts, StepCost(*model) * split_opts.max_iterations *
+                    (planned_stages - static_cast<int>(rec.stages.size())));
   *model = std::move(best);
   // The final stage continues from where the chosen count's stage stopped.
   StageRecord final_stage = RunEm(opts, train, floors, model);
@@ -441,6 +472,23 @@ TrainedSystems TrainSystems(const RecipeOptions& ropts, const std::vector<AvUtte
   const bool need_vvi =
       needs(Structure::kFhmm, UnitSet::kViseme) || needs(Structure::kChmm, UnitSet::kViseme);
 
+  if (opts.progress != nullptr) {
+    int stages = 1;
+    for (int k = 2; k <= opts.max_components; k *= 2) ++stages;
+    const double single_steps = 1 + opts.viterbi_iterations +
+                                stages * std::min(opts.split_iterations, opts.max_iterations) +
+                                opts.max_iterations;
+    const double a = audio_dim / 39.0, v = visual_dim / 39.0;
+    opts.progress->Plan(single_steps * a);
+    if (need_vph) opts.progress->Plan(single_steps * v);
+    if (need_vvi) opts.progress->Plan(single_steps * v);
+    for (const SystemSpec& spec : specs) {
+      if (spec.structure == Structure::kHmm) opts.progress->Plan(single_steps * (a + v));
+      if (spec.structure == Structure::kMshmm) opts.progress->Plan(opts.max_iterations * (a + v));
+      if (spec.structure == Structure::kChmm) opts.progress->Plan((1 + opts.max_iterations) * (a + v));
+    }
+  }
+
   TrainedSystems out;
   auto a = single("audio-hmm", Feature::kAudio, UnitSet::kPhoneme, opts.max_components);
   out.audio_hmm = a.first;
@@ -491,6 +539,7 @@ TrainedSystems TrainSystems(const RecipeOptions& ropts, const std::vector<AvUtte
         up.update_densities = false;
         up.transition_prior = 1.0;
         UpdateAvModel(up, vacc, floors, &m);
+        Advance(opts, StepCost(m));
         Log(opts, spec.name + " Viterbi initialisation of the coupled transitions: best path " +
                       Fixed(vacc.log_likelihood() / std::max<int64_t>(1, vacc.frames()), 3) +
                       " per frame");

@@ -42,6 +42,23 @@ void LabelsFromPhones(const std::vector<PhoneSegment>& phones, int frames, const
 std::vector<PhonemeId> LabelsFromWords(const std::vector<WordSegment>& words,
                                        const Dictionary& dict, const std::string& name);
 
+// The share of a training run's planned work that is done, for a progress bar: E steps weighted
+// by their cost (the dimensions their streams add up to, 39 for one audio E step). A stage that
+// converges early counts its unused iterations as done, so the share only grows.
+class TrainingProgress {
+ public:
+  explicit TrainingProgress(std::function<void(double fraction)> report)
+      : report_(std::move(report)) {}
+  void Plan(double units) { total_ += units; }
+  void Advance(double units);
+  double fraction() const { return total_ > 0.0 ? std::min(1.0, done_ / total_) : 0.0; }
+
+ private:
+  std::function<void(double)> report_;
+  double total_ = 0.0;
+  double done_ = 0.0;
+};
+
 struct TrainOptions {
   int states_per_unit = kDefaultEmittingStates;
   int max_iterations = 8;      // EM iterations of a model's final stage, at most
@@ -55,8 +72,10 @@ struct TrainOptions {
   int max_components = 8;      // mixture splitting 1, 2, 4, ... up to this
   int num_threads = 2;
   AvUpdateOptions update;
-  // Progress: one line a finished iteration (no newline), and the fraction of all the work done.
+  // Progress: one line a finished iteration (no newline).
   std::function<void(const std::string& line)> log;
+  // Where TrainSystems plans and reports its work (optional; not owned).
+  TrainingProgress* progress = nullptr;
 
   std::string Validate() const;
 };
