@@ -395,6 +395,13 @@ TEST(AvTraining, InitialisationAndSplittingOnValidation) {
     EXPECT_NE(last_split, best);
   }
   EXPECT_TRUE(std::isfinite(rec.val_log_likelihood));
+  // The trained model's best paths put the phoneme boundaries of held-out utterances where the
+  // sampled paths had them.
+  const AlignmentAgreement agree = CompareAlignments(m, val);
+  EXPECT_EQ(agree.utterances, 50);
+  EXPECT_GT(agree.boundaries, 100);
+  EXPECT_GT(agree.within_20ms, 0.8);
+  EXPECT_LT(agree.mean_abs_ms, 15.0);
 }
 
 // Flat start: no segmentation at all, only the label sequences; EM finds the states.

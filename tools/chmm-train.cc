@@ -305,6 +305,27 @@ int Run(const Args& a) {
   }
   const double model_seconds = elapsed() - models_start;
 
+  // How the recognition model's alignment of the validation sentences compares with the shared
+  // phone alignment (where the word-derived labels of a flat start match its phonemes).
+  AlignmentAgreement agreement;
+  if (corpus.HasPhoneAlignments()) {
+    std::vector<AvUtterance> check;
+    for (const AvUtterance& u : val) {
+      AvUtterance c;
+      c.id = u.id;
+      c.audio = u.audio;
+      LabelsFromPhones(corpus.Phones(u.id), c.NumFrames(), corpus.PhoneAlignmentPath(u.id),
+                       &c.phonemes, &c.phoneme_starts);
+      if (c.phonemes == u.phonemes) check.push_back(std::move(c));
+    }
+    agreement = CompareAlignments(trained.audio_hmm, check);
+    std::fprintf(stderr,
+                 "recognition model against the shared phone alignment (%d validation sentences, "
+                 "%d boundaries): mean |difference| %.1f ms, %.1f%% within 20 ms\n",
+                 agreement.utterances, agreement.boundaries, agreement.mean_abs_ms,
+                 100.0 * agreement.within_20ms);
+  }
+
   std::ostringstream js;
   js << "{\n  \"attribution\": \"GRID corpus, Cooke et al. 2006, CC BY 4.0\",\n"
      << "  \"train_sentences\": " << train.size() << ",\n"
@@ -318,6 +339,10 @@ int Run(const Args& a) {
      << ",\n"
      << "  \"front_end_seconds\": " << JsonNumber(fe_seconds) << ",\n"
      << "  \"model_seconds\": " << JsonNumber(model_seconds) << ",\n"
+     << "  \"alignment_agreement\": {\"utterances\": " << agreement.utterances
+     << ", \"boundaries\": " << agreement.boundaries
+     << ", \"mean_abs_ms\": " << JsonNumber(agreement.mean_abs_ms)
+     << ", \"within_20ms\": " << JsonNumber(agreement.within_20ms) << "},\n"
      << "  \"systems\": {";
   bool first = true;
   auto emit = [&](const std::string& key, const TrainingRecord& r) {

@@ -5,15 +5,14 @@
 
 #include <atomic>
 #include <cstring>
-#include <exception>
 #include <filesystem>
 #include <mutex>
 #include <stdexcept>
-#include <thread>
 
 #include "chmm-media.h"
 #include "chmm/fileutil.h"
 #include "chmm/mfcc.h"
+#include "chmm/parallel.h"
 #include "chmm/resample.h"
 
 namespace chmm::tools {
@@ -173,8 +172,8 @@ std::vector<SentenceFrontEnd> RunFrontEnds(const Corpus& corpus, const std::vect
   std::atomic<int> done{0};
   std::mutex progress_lock;
   const int threads = std::max(1, std::min<int>(opts.num_threads, static_cast<int>(ids.size())));
-  std::vector<std::exception_ptr> errors(threads);
-  auto work = [&](int w) {
+  std::atomic<bool> failed{false};
+  RunWorkers(threads, [&](int) {
     try {
       std::unique_ptr<MouthTracker> tracker;
       for (size_t i = next++; i < ids.size(); i = next++) {
@@ -197,20 +196,14 @@ std::vector<SentenceFrontEnd> RunFrontEnds(const Corpus& corpus, const std::vect
           std::lock_guard<std::mutex> lock(progress_lock);
           opts.progress(d, static_cast<int>(ids.size()));
         }
-        if (errors[w]) return;
+        if (failed) return;
       }
     } catch (...) {
-      errors[w] = std::current_exception();
+      failed = true;
       next = ids.size();  // the others stop too
+      throw;
     }
-  };
-  std::vector<std::thread> pool;
-  for (int w = 1; w < threads; ++w) pool.emplace_back(work, w);
-  work(0);
-  for (std::thread& t : pool) t.join();
-  for (const std::exception_ptr& e : errors) {
-    if (e) std::rethrow_exception(e);
-  }
+  });
   return out;
 }
 

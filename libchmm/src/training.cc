@@ -1,17 +1,17 @@
 // Training of the AV models (see training.h).
 #include "chmm/training.h"
 
+#include "chmm/parallel.h"
+
 #include <Eigen/Core>
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <exception>
 #include <limits>
 #include <sstream>
 #include <stdexcept>
-#include <thread>
 
 namespace chmm {
 
@@ -152,27 +152,54 @@ bool ConvergenceMonitor::Done() const {
 }
 
 // ---------------------------------------------------------------------------------------------------
+// Alignments
+
+std::vector<int> AlignPhonemes(const AvModel& model, const AvUtterance& utt) {
+  if (model.chains.size() != 1) {
+    throw std::invalid_argument("AlignPhonemes: " + model.name + " is not a single-chain model");
+  }
+  const UtteranceLattice lat = BuildLattice(model, utt);
+  const ChainPath path = Viterbi(lat.loglik[0], lat.chain_trans[0]);
+  if (!path.ok) return {};
+  const int n = model.chains[0].states_per_unit;
+  std::vector<int> starts(utt.phonemes.size(), -1);
+  for (size_t t = path.states.size(); t-- > 0;) starts[path.states[t] / n] = static_cast<int>(t);
+  return starts;
+}
+
+AlignmentAgreement CompareAlignments(const AvModel& model, const std::vector<AvUtterance>& utts) {
+  AlignmentAgreement a;
+  double sum = 0.0;
+  int within = 0;
+  for (const AvUtterance& u : utts) {
+    if (u.phoneme_starts.size() != u.phonemes.size() + 1) continue;
+    const std::vector<int> got = AlignPhonemes(model, u);
+    if (got.empty()) continue;
+    ++a.utterances;
+    for (size_t i = 1; i < u.phonemes.size(); ++i) {
+      const int diff = std::abs(got[i] - u.phoneme_starts[i]);
+      sum += 10.0 * diff;
+      within += diff <= 2;
+      ++a.boundaries;
+    }
+  }
+  if (a.boundaries > 0) {
+    a.mean_abs_ms = sum / a.boundaries;
+    a.within_20ms = static_cast<double>(within) / a.boundaries;
+  }
+  return a;
+}
+
+// ---------------------------------------------------------------------------------------------------
 // E steps
 
 AvAccumulator AccumulateAll(const AvModel& model, const std::vector<AvUtterance>& utts,
                             AvAccumulator::Mode mode, int threads) {
   threads = std::max(1, std::min<int>(threads, static_cast<int>(utts.size())));
   std::vector<AvAccumulator> accs(threads, AvAccumulator(model));
-  std::vector<std::exception_ptr> errors(threads);
-  auto work = [&](int w) {
-    try {
-      for (size_t i = w; i < utts.size(); i += threads) accs[w].Accumulate(model, utts[i], mode);
-    } catch (...) {
-      errors[w] = std::current_exception();
-    }
-  };
-  std::vector<std::thread> pool;
-  for (int w = 1; w < threads; ++w) pool.emplace_back(work, w);
-  work(0);
-  for (std::thread& t : pool) t.join();
-  for (const std::exception_ptr& e : errors) {
-    if (e) std::rethrow_exception(e);
-  }
+  RunWorkers(threads, [&](int w) {
+    for (size_t i = w; i < utts.size(); i += threads) accs[w].Accumulate(model, utts[i], mode);
+  });
   for (int w = 1; w < threads; ++w) accs[0].Add(accs[w]);
   return std::move(accs[0]);
 }
@@ -183,27 +210,15 @@ double AverageLogLikelihood(const AvModel& model, const std::vector<AvUtterance>
   threads = std::max(1, std::min<int>(threads, static_cast<int>(utts.size())));
   std::vector<double> sum(threads, 0.0);
   std::vector<int64_t> frames(threads, 0);
-  std::vector<std::exception_ptr> errors(threads);
-  auto work = [&](int w) {
-    try {
-      for (size_t i = w; i < utts.size(); i += threads) {
-        const double ll = UtteranceLogLikelihood(model, utts[i]);
-        if (std::isfinite(ll)) {
-          sum[w] += ll;
-          frames[w] += utts[i].NumFrames();
-        }
+  RunWorkers(threads, [&](int w) {
+    for (size_t i = w; i < utts.size(); i += threads) {
+      const double ll = UtteranceLogLikelihood(model, utts[i]);
+      if (std::isfinite(ll)) {
+        sum[w] += ll;
+        frames[w] += utts[i].NumFrames();
       }
-    } catch (...) {
-      errors[w] = std::current_exception();
     }
-  };
-  std::vector<std::thread> pool;
-  for (int w = 1; w < threads; ++w) pool.emplace_back(work, w);
-  work(0);
-  for (std::thread& t : pool) t.join();
-  for (const std::exception_ptr& e : errors) {
-    if (e) std::rethrow_exception(e);
-  }
+  });
   double total = 0.0;
   int64_t n = 0;
   for (int w = 0; w < threads; ++w) {
@@ -505,6 +520,22 @@ TrainedSystems TrainSystems(const RecipeOptions& ropts, const std::vector<AvUtte
     out.records.push_back(std::move(v.second));
   }
 
+  // A system trained in one stage: its record, and the model into the output.
+  auto finish = [&](StageRecord stage, AvModel m, std::chrono::steady_clock::time_point start) {
+    TrainingRecord rec;
+    rec.name = m.name;
+    rec.stages.push_back(stage);
+    rec.chosen = 0;
+    rec.log_likelihood = stage.log_likelihood;
+    rec.val_log_likelihood = stage.val_log_likelihood;
+    rec.audio_components = m.NumComponents(Feature::kAudio);
+    rec.visual_components = m.NumComponents(Feature::kVisual);
+    rec.utterances = static_cast<int>(train.size());
+    rec.impossible = impossible;
+    rec.seconds = Seconds(start);
+    out.systems.push_back(std::move(m));
+    out.records.push_back(std::move(rec));
+  };
   for (const SystemSpec& spec : specs) {
     const auto start = std::chrono::steady_clock::now();
     if (spec.structure == Structure::kHmm) {
@@ -545,8 +576,6 @@ TrainedSystems TrainSystems(const RecipeOptions& ropts, const std::vector<AvUtte
                       " per frame");
       }
     }
-    TrainingRecord rec;
-    rec.name = spec.name;
     if (spec.structure == Structure::kFhmm) {
       // The FHMM's posterior factorises (each stream depends on its own chain), so its EM is the
       // two chains' EMs side by side, and those have just run: the audio-hmm's and the visual
@@ -569,32 +598,12 @@ TrainedSystems TrainSystems(const RecipeOptions& ropts, const std::vector<AvUtte
       stage.val_log_likelihood = AverageLogLikelihood(m, val, opts.num_threads);
       Log(opts, spec.name + ": the chains of audio-hmm and " + vis.name + ", validation " +
                     Fixed(stage.val_log_likelihood, 4) + " per frame");
-      rec.stages.push_back(stage);
-      rec.chosen = 0;
-      rec.log_likelihood = stage.log_likelihood;
-      rec.val_log_likelihood = stage.val_log_likelihood;
-      rec.audio_components = m.NumComponents(Feature::kAudio);
-      rec.visual_components = m.NumComponents(Feature::kVisual);
-      rec.utterances = static_cast<int>(train.size());
-      rec.impossible = impossible;
-      rec.seconds = Seconds(start);
-      out.systems.push_back(std::move(m));
-      out.records.push_back(std::move(rec));
+      finish(std::move(stage), std::move(m), start);
       continue;
     }
     StageRecord stage = RunEm(opts, train, floors, &m);
     stage.val_log_likelihood = AverageLogLikelihood(m, val, opts.num_threads);
-    rec.stages.push_back(stage);
-    rec.chosen = 0;
-    rec.log_likelihood = stage.log_likelihood;
-    rec.val_log_likelihood = stage.val_log_likelihood;
-    rec.audio_components = m.NumComponents(Feature::kAudio);
-    rec.visual_components = m.NumComponents(Feature::kVisual);
-    rec.utterances = static_cast<int>(train.size());
-    rec.impossible = impossible;
-    rec.seconds = Seconds(start);
-    out.systems.push_back(std::move(m));
-    out.records.push_back(std::move(rec));
+    finish(std::move(stage), std::move(m), start);
   }
   return out;
 }

@@ -59,6 +59,22 @@ class TrainingProgress {
   double done_ = 0.0;
 };
 
+// Where the best path of single-chain `model` (e.g. the audio HMM) puts each phoneme of the
+// utterance's label sequence: the first frame of each (phonemes.size() values); empty when there
+// is no path.
+std::vector<int> AlignPhonemes(const AvModel& model, const AvUtterance& utt);
+
+// How well the phoneme boundaries of `model`'s best paths agree with the utterances' own
+// (phoneme_starts, e.g. a phone alignment): over the boundaries between phonemes of every
+// utterance that has both.
+struct AlignmentAgreement {
+  int utterances = 0;
+  int boundaries = 0;
+  double mean_abs_ms = 0.0;      // mean |difference|
+  double within_20ms = 0.0;      // share of boundaries within 20 ms (2 frames)
+};
+AlignmentAgreement CompareAlignments(const AvModel& model, const std::vector<AvUtterance>& utts);
+
 struct TrainOptions {
   int states_per_unit = kDefaultEmittingStates;
   int max_iterations = 8;      // EM iterations of a model's final stage, at most
