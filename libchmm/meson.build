@@ -14,6 +14,7 @@ libchmm_sources = files(
   'src/av_model.cc',
   'src/training.cc',
   'src/bundle.cc',
+  'src/conversion.cc',
 )
 
 libchmm = library('chmm', libchmm_sources,
