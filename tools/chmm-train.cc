@@ -289,13 +289,7 @@ int Run(const Args& a) {
       extra.push_back(std::move(u));
     }
     // The paper's set: the AV corpus's audio and the extra audio together.
-    for (const AvUtterance& u : train) {
-      AvUtterance t;
-      t.id = u.id;
-      t.audio = u.audio;
-      t.phonemes = u.phonemes;
-      extra.push_back(std::move(t));
-    }
+    for (const AvUtterance& u : train) extra.push_back(u.AudioOnly());
     second.emplace_back("recognition", RetrainAudio(ro.train, extra, &trained.audio_hmm));
     for (AvModel& m : trained.systems) {
       if (m.structure == Structure::kFhmm || m.structure == Structure::kChmm) {

@@ -415,13 +415,7 @@ StageRecord RetrainAudio(const TrainOptions& opts, const std::vector<AvUtterance
   if (usable.empty()) throw std::invalid_argument("RetrainAudio: no usable audio utterance");
   std::vector<AvUtterance> audio_only;
   audio_only.reserve(usable.size());
-  for (const AvUtterance& u : usable) {
-    AvUtterance a;
-    a.id = u.id;
-    a.audio = u.audio;
-    a.phonemes = u.phonemes;
-    audio_only.push_back(std::move(a));
-  }
+  for (const AvUtterance& u : usable) audio_only.push_back(u.AudioOnly());
   const VarianceFloors floors = ComputeVarianceFloors(audio_only);
   const StageRecord rec = RunEm(o, audio_only, floors, &part);
   if (chain >= 0) {

@@ -101,6 +101,14 @@ struct AvUtterance {
   // (phonemes.size() + 1 values, non-decreasing). Only the Viterbi initialisation uses it.
   std::vector<int> phoneme_starts;
   int NumFrames() const { return static_cast<int>(audio.rows()); }
+  // The id, audio and labels alone: the utterance as audio-only training data.
+  AvUtterance AudioOnly() const {
+    AvUtterance a;
+    a.id = id;
+    a.audio = audio;
+    a.phonemes = phonemes;
+    return a;
+  }
 };
 
 class AvModel {
