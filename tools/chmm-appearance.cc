@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "chmm-media.h"
+#include "cli.h"
 #include "chmm/appearance.h"
 #include "chmm/corpus.h"
 #include "chmm/fileutil.h"
@@ -156,12 +157,7 @@ int main(int argc, char** argv) {
     };
     auto number = [&](int* v) {
       std::string s;
-      if (!value(&s)) return false;
-      char* end = nullptr;
-      const long x = std::strtol(s.c_str(), &end, 10);
-      if (!end || *end || x < 0 || x > 1000000) return false;
-      *v = static_cast<int>(x);
-      return true;
+      return value(&s) && chmm::tools::ParseInt(s.c_str(), 0, 1000000, v);
     };
     bool ok = true;
     if (a == "-h" || a == "--help") {

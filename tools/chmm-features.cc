@@ -5,6 +5,7 @@
 #include <string>
 
 #include "chmm-media.h"
+#include "cli.h"
 #include "chmm/htk.h"
 #include "chmm/mfcc.h"
 
@@ -31,14 +32,6 @@ int Usage(const char* why) {
   return 2;
 }
 
-bool ParseInt(const char* s, int* v) {
-  char* end = nullptr;
-  const long x = std::strtol(s, &end, 10);
-  if (!end || *end || x < -1000000 || x > 1000000) return false;
-  *v = static_cast<int>(x);
-  return true;
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -57,7 +50,7 @@ int main(int argc, char** argv) {
     } else if (a == "--num-ceps" || a == "--num-chans") {
       if (i + 1 >= argc) return Usage((a + " needs a value").c_str());
       int v = 0;
-      if (!ParseInt(argv[++i], &v)) return Usage((a + " needs a whole number").c_str());
+      if (!chmm::tools::ParseInt(argv[++i], -1000000, 1000000, &v)) return Usage((a + " needs a whole number").c_str());
       (a == "--num-ceps" ? opts.num_ceps : opts.num_chans) = v;
     } else if (a.size() > 1 && a[0] == '-') {
       return Usage(("unknown option " + a).c_str());

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "chmm-media.h"
+#include "cli.h"
 #include "chmm/corpus.h"
 #include "chmm/mouth_tracker.h"
 
@@ -44,14 +45,6 @@ const char kUsage[] =
 int Usage(const std::string& why) {
   std::fprintf(stderr, "chmm-track-stats: %s (try --help)\n", why.c_str());
   return 2;
-}
-
-bool ParseInt(const char* s, int* v) {
-  char* end = nullptr;
-  const long x = std::strtol(s, &end, 10);
-  if (!end || *end || x < 0 || x > 1000000) return false;
-  *v = static_cast<int>(x);
-  return true;
 }
 
 double Percentile(std::vector<double> v, double p) {
@@ -139,7 +132,7 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&](int* v) {
-      if (i + 1 >= argc || !ParseInt(argv[++i], v)) return false;
+      if (i + 1 >= argc || !chmm::tools::ParseInt(argv[++i], 0, 1000000, v)) return false;
       return true;
     };
     if (a == "-h" || a == "--help") {

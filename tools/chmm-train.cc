@@ -23,6 +23,7 @@
 #include "chmm/mfcc.h"
 #include "chmm/training.h"
 #include "chmm/units.h"
+#include "cli.h"
 #include "frontend.h"
 
 namespace {
@@ -61,15 +62,6 @@ const char kUsage[] =
 int Usage(const std::string& why) {
   std::fprintf(stderr, "chmm-train: %s (try --help)\n", why.c_str());
   return 2;
-}
-
-bool ParseInt(const char* s, int lo, int hi, int* out) {
-  char* end = nullptr;
-  errno = 0;
-  const long v = std::strtol(s, &end, 10);
-  if (errno != 0 || end == s || *end != '\0' || v < lo || v > hi) return false;
-  *out = static_cast<int>(v);
-  return true;
 }
 
 std::string Duration(double s) {
@@ -403,7 +395,7 @@ int main(int argc, char** argv) {
     if (i + 1 >= argc) return Usage(arg + " needs a value");
     const char* v = argv[++i];
     auto need_int = [&](int lo, int hi, int* out) {
-      if (!ParseInt(v, lo, hi, out)) {
+      if (!chmm::tools::ParseInt(v, lo, hi, out)) {
         throw std::invalid_argument(arg + " wants a whole number from " + std::to_string(lo) +
                                     " to " + std::to_string(hi) + ", not '" + v + "'");
       }

@@ -1,0 +1,19 @@
+// Small pieces the command-line tools share.
+#pragma once
+
+#include <cerrno>
+#include <cstdlib>
+
+namespace chmm::tools {
+
+// A whole number from lo to hi written in full (no sign of other text after it, not empty).
+inline bool ParseInt(const char* s, int lo, int hi, int* out) {
+  char* end = nullptr;
+  errno = 0;
+  const long v = std::strtol(s, &end, 10);
+  if (errno != 0 || end == s || *end != '\0' || v < lo || v > hi) return false;
+  *out = static_cast<int>(v);
+  return true;
+}
+
+}  // namespace chmm::tools
