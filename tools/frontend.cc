@@ -10,6 +10,7 @@
 #include <stdexcept>
 
 #include "chmm-media.h"
+#include "chmm/binio.h"
 #include "chmm/fileutil.h"
 #include "chmm/mfcc.h"
 #include "chmm/parallel.h"
@@ -24,24 +25,11 @@ namespace {
 constexpr uint32_t kCacheVersion = 1;
 constexpr char kCacheMagic[8] = {'C', 'H', 'M', 'M', 'F', 'E', 'C', '1'};
 
-uint64_t Fnv(const std::string& s) {
-  uint64_t h = 14695981039346656037ULL;
-  for (unsigned char c : s) {
-    h ^= c;
-    h *= 1099511628211ULL;
-  }
-  return h;
-}
-
-template <typename T>
-void Put(std::string* s, T v) {
-  s->append(reinterpret_cast<const char*>(&v), sizeof v);  // this machine's order: a local cache
-}
-template <typename T>
-bool Get(const std::string& s, size_t* at, T* v) {
-  if (*at + sizeof(T) > s.size()) return false;
-  std::memcpy(v, s.data() + *at, sizeof(T));
-  *at += sizeof(T);
+// A little-endian u32 at *at, advancing it; false past the end.
+bool GetU32(const std::string& s, size_t* at, uint32_t* v) {
+  if (*at + 4 > s.size()) return false;
+  *v = binio::GetU32(reinterpret_cast<const unsigned char*>(s.data()) + *at);
+  *at += 4;
   return true;
 }
 
@@ -55,39 +43,43 @@ std::string SourceKey(const std::string& path) {
 
 std::string SerializeCache(const SentenceFrontEnd& fe, const std::string& key) {
   std::string s(kCacheMagic, 8);
-  Put(&s, kCacheVersion);
-  Put(&s, static_cast<uint32_t>(key.size()));
+  binio::PutU32(&s, kCacheVersion);
+  binio::PutU32(&s, static_cast<uint32_t>(key.size()));
   s += key;
-  Put(&s, static_cast<uint32_t>(fe.mfcc.rows()));
-  Put(&s, static_cast<uint32_t>(fe.mfcc.cols()));
-  s.append(reinterpret_cast<const char*>(fe.mfcc.data()), fe.mfcc.size() * sizeof(float));
-  Put(&s, static_cast<uint32_t>(fe.video_frames));
-  Put(&s, static_cast<uint32_t>(fe.crop_width));
-  Put(&s, static_cast<uint32_t>(fe.crop_height));
-  Put(&s, static_cast<uint32_t>(fe.untracked));
+  binio::PutU32(&s, static_cast<uint32_t>(fe.mfcc.rows()));
+  binio::PutU32(&s, static_cast<uint32_t>(fe.mfcc.cols()));
+  binio::PutF32s(&s, fe.mfcc.data(), fe.mfcc.size());  // column by column
+  binio::PutU32(&s, static_cast<uint32_t>(fe.video_frames));
+  binio::PutU32(&s, static_cast<uint32_t>(fe.crop_width));
+  binio::PutU32(&s, static_cast<uint32_t>(fe.crop_height));
+  binio::PutU32(&s, static_cast<uint32_t>(fe.untracked));
   s.append(reinterpret_cast<const char*>(fe.crops.data()), fe.crops.size());
-  Put(&s, Fnv(s));
+  binio::PutU64(&s, binio::Fnv1a64(s.data(), s.size()));
   return s;
 }
 
 // False when the cache file is stale, of another version or damaged (then it is recomputed).
 bool ParseCache(const std::string& s, const std::string& key, SentenceFrontEnd* fe) {
   if (s.size() < 8 + 8 || s.compare(0, 8, kCacheMagic, 8) != 0) return false;
-  uint64_t stored = 0;
-  std::memcpy(&stored, s.data() + s.size() - 8, 8);
-  if (stored != Fnv(s.substr(0, s.size() - 8))) return false;
+  const auto* bytes = reinterpret_cast<const unsigned char*>(s.data());
+  if (binio::GetU64(bytes + s.size() - 8) != binio::Fnv1a64(s.data(), s.size() - 8)) return false;
   size_t at = 8;
   uint32_t version = 0, key_len = 0, rows = 0, cols = 0, n = 0, w = 0, h = 0, untracked = 0;
-  if (!Get(s, &at, &version) || version != kCacheVersion || !Get(s, &at, &key_len)) return false;
+  if (!GetU32(s, &at, &version) || version != kCacheVersion || !GetU32(s, &at, &key_len)) {
+    return false;
+  }
   if (at + key_len > s.size() || s.compare(at, key_len, key) != 0) return false;
   at += key_len;
-  if (!Get(s, &at, &rows) || !Get(s, &at, &cols) || cols != 39 || rows > 1000000) return false;
+  if (!GetU32(s, &at, &rows) || !GetU32(s, &at, &cols) || cols != 39 || rows > 1000000) {
+    return false;
+  }
   const size_t mfcc_bytes = size_t{rows} * cols * sizeof(float);
   if (at + mfcc_bytes > s.size()) return false;
   fe->mfcc.resize(rows, cols);
-  std::memcpy(fe->mfcc.data(), s.data() + at, mfcc_bytes);
+  binio::GetF32s(bytes + at, fe->mfcc.data(), fe->mfcc.size());
   at += mfcc_bytes;
-  if (!Get(s, &at, &n) || !Get(s, &at, &w) || !Get(s, &at, &h) || !Get(s, &at, &untracked)) {
+  if (!GetU32(s, &at, &n) || !GetU32(s, &at, &w) || !GetU32(s, &at, &h) ||
+      !GetU32(s, &at, &untracked)) {
     return false;
   }
   const size_t crop_bytes = size_t{n} * w * h * 3;

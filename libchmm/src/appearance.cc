@@ -12,7 +12,7 @@
 
 #include "chmm/appearance.h"
 
-#include "binio.h"
+#include "chmm/binio.h"
 
 #include <algorithm>
 #include <atomic>

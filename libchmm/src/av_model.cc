@@ -10,7 +10,7 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "binio.h"
+#include "chmm/binio.h"
 
 namespace chmm {
 

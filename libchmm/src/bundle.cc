@@ -13,7 +13,7 @@
 #include <stdexcept>
 #include <tuple>
 
-#include "binio.h"
+#include "chmm/binio.h"
 #include "chmm/fileutil.h"
 #include "textlines.h"
 

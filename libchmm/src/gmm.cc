@@ -5,7 +5,7 @@
 
 #include "chmm/gmm.h"
 
-#include "binio.h"
+#include "chmm/binio.h"
 
 #include <algorithm>
 #include <cmath>
