@@ -11,6 +11,7 @@
 #include <stdexcept>
 
 #include "chmm/binio.h"
+#include "logmath.h"
 
 namespace chmm {
 
@@ -137,12 +138,7 @@ void ComponentTerms(const std::vector<const DiagGmm*>& gmms, const RowFrames& x,
     Eigen::MatrixXd& c = (*comp)[i];
     c = prod.middleCols(r, k).cast<double>();
     c.rowwise() += gconst.segment(r, k).transpose();
-    Eigen::VectorXd& tot = (*total)[i];
-    tot.resize(c.rows());
-    for (Eigen::Index t = 0; t < c.rows(); ++t) {
-      const double m = c.row(t).maxCoeff();
-      tot[t] = std::isfinite(m) ? m + std::log((c.row(t).array() - m).exp().sum()) : m;
-    }
+    (*total)[i] = internal::RowLogSumExp(c);
     r += k;
   }
 }

@@ -6,6 +6,7 @@
 #include "chmm/gmm.h"
 
 #include "chmm/binio.h"
+#include "logmath.h"
 
 #include <algorithm>
 #include <cmath>
@@ -65,29 +66,9 @@ std::string CheckParameters(const Eigen::VectorXd& weights, const Eigen::MatrixX
   return "";
 }
 
-// exp(l - shift) element by element, exactly 0 where l is -inf (a zero weight): Eigen's vectorised
-// exp clamps its argument and would give a subnormal there.
-template <typename Derived>
-auto ShiftedExp(const Eigen::ArrayBase<Derived>& l, double shift) {
-  return (l == -std::numeric_limits<double>::infinity()).select(0.0, (l - shift).exp());
-}
-
-// Row-wise log Σ_k exp(l_k); rows hold at least one finite value (the weights sum to 1).
-double LogSumExp(const Eigen::VectorXd& l) {
-  const double m = l.maxCoeff();
-  if (!std::isfinite(m)) return m;
-  return m + std::log(ShiftedExp(l.array(), m).sum());
-}
-// The same for every row of a frames x K matrix, on whole columns (a row-by-row loop over the
-// column-major matrix costs more than the matrix products). A row whose maximum is -inf gives -inf.
-Eigen::VectorXd RowLogSumExp(const Eigen::MatrixXd& l) {
-  const Eigen::VectorXd m = l.rowwise().maxCoeff();
-  const Eigen::ArrayXd sums = (l.array() == -std::numeric_limits<double>::infinity())
-                                  .select(0.0, (l.colwise() - m).array().exp())
-                                  .rowwise()
-                                  .sum();
-  return m + sums.log().matrix();
-}
+using internal::LogSumExp;
+using internal::RowLogSumExp;
+using internal::ShiftedExp;
 
 void CheckFrames(const DiagGmm& gmm, const Eigen::MatrixXf& frames) {
   if (gmm.NumComponents() == 0) throw std::invalid_argument("DiagGmm: empty model");
