@@ -85,16 +85,6 @@ int CheckUtterance(const AvModel& model, const AvUtterance& utt) {
   return frames;
 }
 
-std::vector<int> PositionClasses(const ChainParams& chain, const std::vector<PhonemeId>& labels) {
-  const int n = chain.states_per_unit;
-  std::vector<int> classes(labels.size() * n);
-  for (size_t u = 0; u < labels.size(); ++u) {
-    const int unit = UnitOf(chain.units, labels[u]);
-    for (int k = 0; k < n; ++k) classes[u * n + k] = unit * n + k;
-  }
-  return classes;
-}
-
 // Component log-likelihoods of several GMMs of one dimension on the same frames with one matrix
 // product in single precision: [y, y²] (T x 2D) times the stacked [(μ - c)/σ², -1/(2σ²)] of every
 // component, where y = x - c and c is the utterance's mean frame. The shift changes nothing
@@ -502,13 +492,22 @@ AvModel AvModel::Parse(const char*& p, const char* end, const std::string& name)
 // ---------------------------------------------------------------------------------------------------
 // Lattices
 
+std::vector<int> PositionClasses(const ChainParams& chain, const std::vector<PhonemeId>& labels) {
+  const int n = chain.states_per_unit;
+  std::vector<int> classes(labels.size() * n);
+  for (size_t u = 0; u < labels.size(); ++u) {
+    const int unit = UnitOf(chain.units, labels[u]);
+    for (int k = 0; k < n; ++k) classes[u * n + k] = unit * n + k;
+  }
+  return classes;
+}
+
 UtteranceLattice BuildLattice(const AvModel& model, const AvUtterance& utt) {
   const int frames = CheckUtterance(model, utt);
   UtteranceLattice lat;
   const size_t num_chains = model.chains.size();
   lat.classes.resize(num_chains);
   lat.loglik.resize(num_chains);
-  std::map<Feature, RowFrames> features;
   for (size_t c = 0; c < num_chains; ++c) {
     const ChainParams& ch = model.chains[c];
     lat.classes[c] = PositionClasses(ch, utt.phonemes);
@@ -517,18 +516,17 @@ UtteranceLattice BuildLattice(const AvModel& model, const AvUtterance& utt) {
     ll = Eigen::MatrixXd::Zero(frames, static_cast<Eigen::Index>(classes.size()));
     for (size_t s = 0; s < ch.streams.size(); ++s) {
       const StreamParams& st = ch.streams[s];
-      auto it = features.find(st.feature);
-      if (it == features.end()) it = features.emplace(st.feature, StreamFrames(utt, st.feature)).first;
       UtteranceLattice::StreamTerms terms;
       terms.chain = static_cast<int>(c);
       terms.stream = static_cast<int>(s);
+      terms.frames = StreamFrames(utt, st.feature);
       terms.distinct = classes;
       std::sort(terms.distinct.begin(), terms.distinct.end());
       terms.distinct.erase(std::unique(terms.distinct.begin(), terms.distinct.end()),
                            terms.distinct.end());
       std::vector<const DiagGmm*> gmms;
       for (int k : terms.distinct) gmms.push_back(&st.gmms[k]);
-      ComponentTerms(gmms, it->second, &terms.comp, &terms.total);
+      ComponentTerms(gmms, terms.frames, &terms.comp, &terms.total);
       for (size_t p = 0; p < classes.size(); ++p) {
         const size_t i = std::lower_bound(terms.distinct.begin(), terms.distinct.end(),
                                           classes[p]) -
@@ -701,12 +699,8 @@ double AvAccumulator::Accumulate(const AvModel& model, const AvUtterance& utt, M
     }
   }
 
-  std::map<Feature, RowFrames> features;
   for (const UtteranceLattice::StreamTerms& terms : lat.terms) {
-    const StreamParams& st = model.chains[terms.chain].streams[terms.stream];
-    auto it = features.find(st.feature);
-    if (it == features.end()) it = features.emplace(st.feature, StreamFrames(utt, st.feature)).first;
-    const RowFrames& x = it->second;
+    const RowFrames& x = terms.frames;
     const std::vector<int>& classes = lat.classes[terms.chain];
     const Eigen::MatrixXd& gamma = gammas[terms.chain];
     // Occupation of each distinct class: its positions' gammas summed.

@@ -7,19 +7,16 @@
 #include <cmath>
 #include <limits>
 #include <map>
-#include <sstream>
 #include <stdexcept>
 
 #include "chmm/inference.h"
+#include "chmm/training.h"
 
 namespace chmm {
 
 namespace {
 
 constexpr double kNegInf = -std::numeric_limits<double>::infinity();
-// A fall of the objective smaller than this (relative) is rounding in the single-precision
-// emissions (av_model.cc), not a failure of EM.
-constexpr double kRoundingSlack = 1e-6;
 
 // Where the visual stream is: chain, stream, and the first of its columns in that stream's
 // feature (audio_dim for the joint HMM, else 0).
@@ -49,11 +46,6 @@ VisualStream FindVisualStream(const AvModel& m) {
       break;
   }
   return v;
-}
-
-int ClassOf(const ChainParams& c, const AvUtterance& utt, int position) {
-  const int n = c.states_per_unit;
-  return UnitOf(c.units, utt.phonemes[position / n]) * n + position % n;
 }
 
 // Forward-backward of the whole model; the visual chain's state posteriors into *gamma.
@@ -91,14 +83,15 @@ Eigen::MatrixXf MixtureCentres(const AvModel& model, const AvUtterance& utt,
                                const std::vector<int>& positions) {
   const VisualStream vs = FindVisualStream(model);
   const ChainParams& ch = model.chains[vs.chain];
-  const int num_positions = static_cast<int>(utt.phonemes.size()) * ch.states_per_unit;
+  const std::vector<int> classes = PositionClasses(ch, utt.phonemes);
+  const int num_positions = static_cast<int>(classes.size());
   Eigen::MatrixXf out(static_cast<Eigen::Index>(positions.size()), model.visual_dim);
   for (size_t t = 0; t < positions.size(); ++t) {
     if (positions[t] < 0 || positions[t] >= num_positions) {
       throw std::invalid_argument(utt.id + ": position " + std::to_string(positions[t]) +
                                   " outside the utterance model");
     }
-    const DiagGmm& g = ch.streams[vs.stream].gmms[ClassOf(ch, utt, positions[t])];
+    const DiagGmm& g = ch.streams[vs.stream].gmms[classes[positions[t]]];
     const Eigen::RowVectorXd centre = g.weights().transpose() * g.means();
     out.row(static_cast<Eigen::Index>(t)) =
         centre.segment(vs.offset, model.visual_dim).cast<float>();
@@ -112,14 +105,19 @@ std::vector<int> AudioViterbiPositions(const AvModel& model, const AvUtterance& 
   if (frames < 1 || utt.audio.cols() != model.audio_dim || utt.phonemes.empty()) {
     throw std::invalid_argument(utt.id + ": no audio features of the model's dimension");
   }
-  // The audio log-likelihood of each position of the audio chain (chain 0).
-  const ChainParams& ch = model.chains[0];
-  const int positions = static_cast<int>(utt.phonemes.size()) * ch.states_per_unit;
-  const StreamParams& st = ch.streams[0];
+  // The lattice with uninformative visual features gives the classes and the transitions; the
+  // audio log-likelihood of each position of the audio chain (chain 0) is computed here, from the
+  // audio dimensions alone for a joint stream.
+  AvUtterance u = utt;
+  u.visual = Eigen::MatrixXf::Zero(frames, model.visual_dim);
+  const UtteranceLattice lat = BuildLattice(model, u);
+  const std::vector<int>& classes = lat.classes[0];
+  const int positions = static_cast<int>(classes.size());
+  const StreamParams& st = model.chains[0].streams[0];
   std::map<int, Eigen::VectorXd> by_class;
   Eigen::MatrixXd ll(frames, positions);
   for (int p = 0; p < positions; ++p) {
-    const int k = ClassOf(ch, utt, p);
+    const int k = classes[p];
     auto it = by_class.find(k);
     if (it == by_class.end()) {
       const DiagGmm& g = st.gmms[k];
@@ -133,24 +131,11 @@ std::vector<int> AudioViterbiPositions(const AvModel& model, const AvUtterance& 
     ll.col(p) = it->second;
   }
   if (model.Coupled()) {
-    const UtteranceLattice lat = BuildLattice(model, [&] {
-      AvUtterance u = utt;
-      u.visual = Eigen::MatrixXf::Zero(frames, model.visual_dim);
-      return u;
-    }());
     const CoupledPath path =
         CoupledViterbi(ll, Eigen::MatrixXd::Zero(frames, positions), lat.coupled);
     return path.ok ? path.visual_states : std::vector<int>();
   }
-  ChainTransitions tr;
-  tr.log_stay.resize(positions);
-  tr.log_advance.resize(positions);
-  for (int p = 0; p < positions; ++p) {
-    const double stay = ch.stay(ClassOf(ch, utt, p), 0);
-    tr.log_stay[p] = stay > 0.0 ? std::log(stay) : kNegInf;
-    tr.log_advance[p] = stay < 1.0 ? std::log(1.0 - stay) : kNegInf;
-  }
-  const ChainPath path = Viterbi(ll, tr);
+  const ChainPath path = Viterbi(ll, lat.chain_trans[0]);
   return path.ok ? path.states : std::vector<int>();
 }
 
@@ -227,16 +212,10 @@ ConversionResult ConvertEm(const AvModel& model, const AvUtterance& utt,
     }
   }
   res.objective.push_back(step(nullptr) / frames);
-  for (size_t i = 1; i < res.objective.size(); ++i) {
-    const double prev = res.objective[i - 1];
-    if (res.objective[i] < prev - kRoundingSlack * std::max(1.0, std::fabs(prev))) {
-      std::ostringstream err;
-      err.precision(9);
-      err << utt.id << ": A/V conversion objective went down at iteration " << i << ", " << prev
-          << " -> " << res.objective[i] << " per frame";
-      throw std::runtime_error(err.str());
-    }
-  }
+  // EM's guarantee, checked by the same monitor as training's (it throws on a fall).
+  ConvergenceMonitor monitor(utt.id + ": A/V conversion", 0.0,
+                             static_cast<int>(res.objective.size()));
+  for (double objective : res.objective) monitor.Report(objective);
   res.visual = std::move(u.visual);
   return res;
 }

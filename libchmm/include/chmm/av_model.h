@@ -156,6 +156,8 @@ struct UtteranceLattice {
   struct StreamTerms {
     int chain = 0;
     int stream = 0;
+    // The stream's frames, one a row (the joint vector for a joint stream).
+    Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> frames;
     std::vector<int> distinct;           // classes
     std::vector<Eigen::MatrixXd> comp;   // per distinct class: T x K
     std::vector<Eigen::VectorXd> total;  // per distinct class: T, log Σ_k
@@ -164,6 +166,9 @@ struct UtteranceLattice {
   std::vector<ChainTransitions> chain_trans;  // uncoupled chains
   CoupledTransitions coupled;                 // CHMM
 };
+
+// The state class of each position of a chain's utterance model for `labels`.
+std::vector<int> PositionClasses(const ChainParams& chain, const std::vector<PhonemeId>& labels);
 
 // Throws std::invalid_argument when the utterance's features do not fit the model (dimensions,
 // frame counts of the two streams, unknown phonemes).
