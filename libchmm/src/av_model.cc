@@ -794,32 +794,39 @@ void AvAccumulator::AccumulateSegmentation(const AvModel& model, const AvUtteran
 // ---------------------------------------------------------------------------------------------------
 // Update
 
-VarianceFloors ComputeVarianceFloors(const std::vector<AvUtterance>& utts) {
-  auto pooled = [&](Feature f) -> Eigen::VectorXd {
-    Eigen::VectorXd sum, sq;
-    double n = 0.0;
-    for (const AvUtterance& u : utts) {
-      if (f != Feature::kAudio && u.visual.size() == 0) continue;
-      if (f != Feature::kVisual && u.audio.size() == 0) continue;
-      const RowFrames x = StreamFrames(u, f);
-      if (sum.size() == 0) {
-        sum = Eigen::VectorXd::Zero(x.cols());
-        sq = sum;
-      }
-      if (x.cols() != sum.size()) continue;
-      const Eigen::MatrixXd xd = x.cast<double>();
-      sum += xd.colwise().sum().transpose();
-      sq += xd.array().square().matrix().colwise().sum().transpose();
-      n += static_cast<double>(x.rows());
+void GlobalMoments(const std::vector<AvUtterance>& utts, Feature f, Eigen::VectorXd* mean,
+                   Eigen::VectorXd* var) {
+  Eigen::VectorXd sum, sq;
+  double n = 0.0;
+  for (const AvUtterance& u : utts) {
+    if (f != Feature::kAudio && u.visual.size() == 0) continue;
+    if (f != Feature::kVisual && u.audio.size() == 0) continue;
+    const RowFrames x = StreamFrames(u, f);
+    if (sum.size() == 0) {
+      sum = Eigen::VectorXd::Zero(x.cols());
+      sq = sum;
     }
-    if (n < 2.0) return {};
-    Eigen::VectorXd var = sq / n - (sum / n).array().square().matrix();
-    return var;
-  };
+    if (x.cols() != sum.size()) continue;
+    const Eigen::MatrixXd xd = x.cast<double>();
+    sum += xd.colwise().sum().transpose();
+    sq += xd.array().square().matrix().colwise().sum().transpose();
+    n += static_cast<double>(x.rows());
+  }
+  if (n < 2.0) {
+    *mean = Eigen::VectorXd();
+    *var = Eigen::VectorXd();
+    return;
+  }
+  *mean = sum / n;
+  *var = sq / n - mean->array().square().matrix();
+}
+
+VarianceFloors ComputeVarianceFloors(const std::vector<AvUtterance>& utts) {
   VarianceFloors f;
-  f.audio = pooled(Feature::kAudio);
-  f.visual = pooled(Feature::kVisual);
-  f.joint = pooled(Feature::kJoint);
+  Eigen::VectorXd mean;
+  GlobalMoments(utts, Feature::kAudio, &mean, &f.audio);
+  GlobalMoments(utts, Feature::kVisual, &mean, &f.visual);
+  GlobalMoments(utts, Feature::kJoint, &mean, &f.joint);
   return f;
 }
 

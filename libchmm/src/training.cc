@@ -266,35 +266,14 @@ void InitialiseFromAlignment(const TrainOptions& opts, const std::vector<AvUtter
 }
 
 void FlatStart(const std::vector<AvUtterance>& utts, AvModel* model) {
-  const VarianceFloors global = ComputeVarianceFloors(utts);
-  // Global means, computed the same way.
-  auto mean_of = [&](Feature f) -> Eigen::VectorXd {
-    Eigen::VectorXd sum;
-    double n = 0.0;
-    for (const AvUtterance& u : utts) {
-      Eigen::MatrixXf x;
-      if (f == Feature::kAudio) {
-        x = u.audio;
-      } else if (f == Feature::kVisual) {
-        x = u.visual;
-      } else {
-        x.resize(u.audio.rows(), u.audio.cols() + u.visual.cols());
-        x << u.audio, u.visual;
-      }
-      if (x.size() == 0) continue;
-      if (sum.size() == 0) sum = Eigen::VectorXd::Zero(x.cols());
-      sum += x.cast<double>().colwise().sum().transpose();
-      n += static_cast<double>(x.rows());
-    }
-    if (n == 0.0) throw std::invalid_argument("FlatStart: no frames");
-    return sum / n;
-  };
   for (ChainParams& c : model->chains) {
     for (StreamParams& s : c.streams) {
-      const Eigen::VectorXd mean = mean_of(s.feature);
-      const Eigen::VectorXd& var = s.feature == Feature::kAudio    ? global.audio
-                                   : s.feature == Feature::kVisual ? global.visual
-                                                                   : global.joint;
+      Eigen::VectorXd mean, var;
+      GlobalMoments(utts, s.feature, &mean, &var);
+      if (mean.size() == 0) {
+        throw std::invalid_argument(std::string("FlatStart: no ") + FeatureName(s.feature) +
+                                    " frames");
+      }
       const DiagGmm g(Eigen::VectorXd::Ones(1), mean.transpose(),
                       var.cwiseMax(1e-6).transpose());
       for (DiagGmm& d : s.gmms) d = g;

@@ -240,6 +240,10 @@ struct VarianceFloors {
   Eigen::VectorXd audio, visual, joint;
 };
 VarianceFloors ComputeVarianceFloors(const std::vector<AvUtterance>& utts);
+// The global mean and variance of feature f over the utterances that have it (HCompV's figures);
+// both empty when there are fewer than two frames.
+void GlobalMoments(const std::vector<AvUtterance>& utts, Feature f, Eigen::VectorXd* mean,
+                   Eigen::VectorXd* var);
 
 AvUpdateStats UpdateAvModel(const AvUpdateOptions& opts, const AvAccumulator& acc,
                             const VarianceFloors& floors, AvModel* model);
