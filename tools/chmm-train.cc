@@ -75,6 +75,19 @@ std::string Duration(double s) {
 }
 
 // A progress bar with ETA on a terminal, a line every tenth otherwise.
+// The time left if the rest goes as fast as the share `fraction` took `spent` seconds.
+double Eta(double spent, double fraction) {
+  return fraction > 0.0 ? spent * (1.0 - fraction) / fraction : 0.0;
+}
+
+// One progress bar line on a terminal, drawn over the previous one: label, 30 cells, then `tail`.
+void DrawBar(const std::string& label, double fraction, const std::string& tail) {
+  const int width = 30;
+  const int filled = static_cast<int>(width * std::clamp(fraction, 0.0, 1.0));
+  std::fprintf(stderr, "\r%s [%s%s] %s   ", label.c_str(), std::string(filled, '#').c_str(),
+               std::string(width - filled, '.').c_str(), tail.c_str());
+}
+
 class Progress {
  public:
   explicit Progress(std::string what)
@@ -82,13 +95,12 @@ class Progress {
   void Update(int done, int total) {
     const double elapsed =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-    const double eta = done > 0 ? elapsed * (total - done) / done : 0.0;
+    const double fraction = total > 0 ? static_cast<double>(done) / total : 1.0;
+    const double eta = Eta(elapsed, fraction);
     if (tty_) {
-      const int width = 30;
-      const int filled = total > 0 ? width * done / total : width;
-      std::fprintf(stderr, "\r%s [%s%s] %d/%d, %s elapsed, ETA %s   ", what_.c_str(),
-                   std::string(filled, '#').c_str(), std::string(width - filled, '.').c_str(), done,
-                   total, Duration(elapsed).c_str(), Duration(eta).c_str());
+      DrawBar(what_, fraction,
+              std::to_string(done) + "/" + std::to_string(total) + ", " + Duration(elapsed) +
+                  " elapsed, ETA " + Duration(eta));
       if (done == total) std::fprintf(stderr, "\n");
     } else if (done == total || done * 10 / total != (done - 1) * 10 / total) {
       std::fprintf(stderr, "%s: %d/%d, %s elapsed, ETA %s\n", what_.c_str(), done, total,
@@ -238,15 +250,13 @@ int Run(const Args& a) {
   ro.train = a.train;
   // On a terminal, a bar with ETA under the log lines; elsewhere the lines alone.
   const bool tty = isatty(2);
-  const double models_begin = elapsed();
+  const double models_start = elapsed();
   double fraction = 0.0;
   auto bar = [&] {
-    const double spent = elapsed() - models_begin;
-    const double eta = fraction > 0.0 ? spent * (1.0 - fraction) / fraction : 0.0;
-    const int width = 30, filled = static_cast<int>(width * fraction);
-    std::fprintf(stderr, "\rtraining [%s%s] %3.0f%%, ETA %s   ", std::string(filled, '#').c_str(),
-                 std::string(width - filled, '.').c_str(), 100.0 * fraction,
-                 Duration(eta).c_str());
+    char percent[16];
+    std::snprintf(percent, sizeof percent, "%3.0f%%", 100.0 * fraction);
+    DrawBar("training", fraction,
+            std::string(percent) + ", ETA " + Duration(Eta(elapsed() - models_start, fraction)));
   };
   TrainingProgress progress([&](double f) {
     fraction = f;
@@ -260,7 +270,6 @@ int Run(const Args& a) {
   };
   ro.systems = a.systems;
   ro.flat_start = flat;
-  const double models_start = elapsed();
   TrainedSystems trained = TrainSystems(ro, train, val);
   if (tty) std::fprintf(stderr, "\r\033[K");
 
