@@ -228,13 +228,22 @@ double AverageLogLikelihood(const AvModel& model, const std::vector<AvUtterance>
   return n > 0 ? total / static_cast<double>(n) : kNaN;
 }
 
+namespace {
+
+// At least as many frames as the utterance model has states (no skips: every state takes one).
+bool HasPath(const AvUtterance& u, int states_per_unit) {
+  const size_t positions = u.phonemes.size() * static_cast<size_t>(states_per_unit);
+  return !u.phonemes.empty() && static_cast<size_t>(u.NumFrames()) >= positions;
+}
+
+}  // namespace
+
 std::vector<AvUtterance> PossibleUtterances(const std::vector<AvUtterance>& utts,
                                             int states_per_unit,
                                             std::vector<std::string>* dropped) {
   std::vector<AvUtterance> out;
   for (const AvUtterance& u : utts) {
-    const size_t positions = u.phonemes.size() * static_cast<size_t>(states_per_unit);
-    if (u.phonemes.empty() || static_cast<size_t>(u.NumFrames()) < positions) {
+    if (!HasPath(u, states_per_unit)) {
       if (dropped != nullptr) dropped->push_back(u.id);
       continue;
     }
@@ -388,13 +397,12 @@ StageRecord RetrainAudio(const TrainOptions& opts, const std::vector<AvUtterance
                                 " has no audio chain to split out (an FHMM, a CHMM or an audio "
                                 "HMM is needed)");
   }
-  std::vector<std::string> dropped;
-  const std::vector<AvUtterance> usable =
-      PossibleUtterances(audio, part.chains[0].states_per_unit, &dropped);
-  if (usable.empty()) throw std::invalid_argument("RetrainAudio: no usable audio utterance");
+  const int states = part.chains[0].states_per_unit;
   std::vector<AvUtterance> audio_only;
-  audio_only.reserve(usable.size());
-  for (const AvUtterance& u : usable) audio_only.push_back(u.AudioOnly());
+  for (const AvUtterance& u : audio) {
+    if (HasPath(u, states)) audio_only.push_back(u.AudioOnly());  // no visual copy
+  }
+  if (audio_only.empty()) throw std::invalid_argument("RetrainAudio: no usable audio utterance");
   const VarianceFloors floors = ComputeVarianceFloors(audio_only);
   const StageRecord rec = RunEm(o, audio_only, floors, &part);
   if (chain >= 0) {
