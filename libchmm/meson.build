@@ -15,6 +15,9 @@ libchmm_sources = files(
   'src/training.cc',
   'src/bundle.cc',
   'src/conversion.cc',
+  'src/recognizer.cc',
+  'src/stream_converter.cc',
+  'src/evaluation.cc',
 )
 
 libchmm = library('chmm', libchmm_sources,

@@ -118,6 +118,8 @@ void SaveBundle(const Bundle& b, const std::string& dir_in) {
   }
   files.emplace_back("dictionary.txt", b.dictionary);
   if (!b.training_json.empty()) files.emplace_back("training.json", b.training_json);
+  if (!b.phone_bigram.empty()) files.emplace_back("phone-bigram.txt", b.phone_bigram);
+  if (!b.state_means.empty()) files.emplace_back("state-means.bin", b.state_means);
 
   std::ostringstream man;
   man << "chmm-bundle " << kBundleFormatVersion << "\n";
@@ -242,6 +244,10 @@ Bundle LoadBundle(const std::string& dir) {
   b.dictionary = need("dictionary.txt");
   auto tj = contents.find("training.json");
   if (tj != contents.end()) b.training_json = tj->second;
+  auto pb = contents.find("phone-bigram.txt");
+  if (pb != contents.end()) b.phone_bigram = pb->second;
+  auto sm = contents.find("state-means.bin");
+  if (sm != contents.end()) b.state_means = sm->second;
   return b;
 }
 

@@ -160,7 +160,8 @@ ConversionResult ConvertEm(const AvModel& model, const AvUtterance& utt,
   const int dv = model.visual_dim;
   ConversionResult res;
 
-  // One E step: the objective of u.visual, and (when wanted) the M step's estimate.
+  // One E step: the objective of u.visual, and (when wanted) the M step's estimate; without one,
+  // the viseme posteriors.
   auto step = [&](Eigen::MatrixXf* next) -> double {
     const UtteranceLattice lat = BuildLattice(model, u);
     Eigen::MatrixXd gamma;
@@ -169,7 +170,16 @@ ConversionResult ConvertEm(const AvModel& model, const AvUtterance& utt,
       throw std::invalid_argument(utt.id + ": no path through the utterance model (" +
                                   std::to_string(frames) + " frames)");
     }
-    if (next == nullptr) return ll;
+    if (next == nullptr) {
+      const ChainParams& ch = model.chains[vs.chain];
+      res.viseme_posteriors = Eigen::MatrixXf::Zero(frames, NumVisemes());
+      for (size_t p = 0; p < lat.classes[vs.chain].size(); ++p) {
+        const int unit = lat.classes[vs.chain][p] / ch.states_per_unit;
+        const int v = ch.units == UnitSet::kViseme ? unit : VisemeOf(unit);
+        res.viseme_posteriors.col(v) += gamma.col(static_cast<Eigen::Index>(p)).cast<float>();
+      }
+      return ll;
+    }
     Eigen::MatrixXd num = Eigen::MatrixXd::Zero(frames, dv);
     Eigen::MatrixXd den = Eigen::MatrixXd::Zero(frames, dv);
     const std::vector<int>& classes = lat.classes[vs.chain];

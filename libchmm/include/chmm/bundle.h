@@ -9,6 +9,9 @@
 //   BUNDLE/<system>.avm      each trained system of Table 2 (av_model.h)
 //   BUNDLE/dictionary.txt    the pronunciations of the words the models were trained on
 //   BUNDLE/training.json     what training measured, iteration by iteration
+//   BUNDLE/phone-bigram.txt  optional: the recogniser's phone bigram counts (recognizer.h)
+//   BUNDLE/state-means.bin   optional: per phoneme state, the mean visual parameters of the
+//                            training frames (the evaluation's oracle, evaluation.h)
 // An .avm file is "CHMMAVM1", u32 format version, the attribution, one serialised AvModel and an
 // FNV-1a checksum of everything before it.
 //
@@ -34,6 +37,9 @@ struct Bundle {
   std::vector<AvModel> systems;
   std::string dictionary;     // CMUdict-format text
   std::string training_json;  // may be empty
+  // Optional files (bundles written before they existed lack them):
+  std::string phone_bigram;   // phone-bigram.txt, PhoneBigram::ToText(); empty: a uniform loop
+  std::string state_means;    // state-means.bin, StateMeans::Serialize() (chmm/evaluation.h)
   std::string attribution;    // written to ATTRIBUTION.txt and into every model file
 
   // The system named `name`; throws std::out_of_range listing the bundle's systems.

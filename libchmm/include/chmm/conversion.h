@@ -45,6 +45,9 @@ struct ConversionResult {
   std::vector<double> change;      // RMS change of each iteration
   int iterations = 0;
   bool converged = false;
+  // T x NumVisemes(): the visual chain's state occupation under the last estimate, summed per
+  // viseme (phoneme states through Table 1's map); rows sum to 1.
+  Eigen::MatrixXf viseme_posteriors;
 };
 
 // The visual state of every frame's position on a path of the visual chain (or of the single
