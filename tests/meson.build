@@ -91,6 +91,11 @@ exe = executable('test-chmm-appearance', files('test_chmm_appearance.cc'),
   cpp_args : ['-DCHMM_APPEARANCE_EXE="' + chmm_appearance.full_path() + '"'])
 test('chmm_appearance', exe, env : base_env, protocol : 'gtest', timeout : 300, depends : [chmm_appearance])
 
+# The tools' line plots (tools/plot.h): layout, colours, ticks, broken lines, write errors.
+exe = executable('test-plot', files('test_plot.cc'),
+  dependencies : [chmm_plot_dep, dependency('gtest', main : true)])
+test('plot', exe, env : base_env, protocol : 'gtest', timeout : 60)
+
 # chmm-train on a few GRID sentences: the bundle, training.json, the cache, errors.
 exe = executable('test-chmm-train', files('test_chmm_train.cc'),
   dependencies : [test_util_dep, dependency('gtest', main : true)],

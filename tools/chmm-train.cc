@@ -20,7 +20,9 @@
 #include "chmm/av_model.h"
 #include "chmm/bundle.h"
 #include "chmm/corpus.h"
+#include "chmm/evaluation.h"
 #include "chmm/mfcc.h"
+#include "chmm/recognizer.h"
 #include "chmm/training.h"
 #include "chmm/units.h"
 #include "cli.h"
@@ -160,18 +162,6 @@ struct Args {
   chmm::TrainOptions train;
 };
 
-// Labels of one sentence: from the phone alignment, or from the words and the dictionary.
-void Label(const chmm::Corpus& corpus, const std::string& id, bool flat, const chmm::Dictionary& dict,
-           chmm::AvUtterance* u) {
-  if (flat) {
-    u->phonemes = chmm::LabelsFromWords(corpus.Words(id), dict, corpus.WordAlignmentPath(id));
-    u->phoneme_starts.clear();
-  } else {
-    chmm::LabelsFromPhones(corpus.Phones(id), u->NumFrames(), corpus.PhoneAlignmentPath(id),
-                           &u->phonemes, &u->phoneme_starts);
-  }
-}
-
 std::vector<std::string> Limit(std::vector<std::string> ids, int n) {
   if (n > 0 && static_cast<int>(ids.size()) > n) ids.resize(n);
   return ids;
@@ -240,7 +230,7 @@ int Run(const Args& a) {
     u.id = fes[i].id;
     u.audio = fes[i].mfcc;
     u.visual = tools::VisualFeatures(appearance, fes[i]);
-    Label(corpus, u.id, flat, dict, &u);
+    tools::Label(corpus, u.id, flat, dict, &u);
     (i < train_ids.size() ? train : val).push_back(std::move(u));
   }
   fes.clear();
@@ -286,7 +276,7 @@ int Run(const Args& a) {
       const std::vector<float> m = ComputeMfcc(MfccOptions(), pcm.data(), pcm.size(), &frames);
       u.audio = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic,
                                                Eigen::RowMajor>>(m.data(), frames, 39);
-      Label(audio_corpus, id, audio_flat, dict, &u);
+      tools::Label(audio_corpus, id, audio_flat, dict, &u);
       extra.push_back(std::move(u));
     }
     // The paper's set: the AV corpus's audio and the extra audio together.
@@ -367,7 +357,24 @@ int Run(const Args& a) {
   }
   js << "\n}\n";
 
+  // The recogniser's phone bigram, and the oracle's mean visual parameters per phoneme state (5
+  // states a phoneme, as the evaluation defines them) from the training frames: their phone
+  // alignment, or the recognition model's where there is none (a flat start).
+  PhoneBigram bigram;
+  for (AvUtterance& u : train) {
+    bigram.Add(u.phonemes);
+    if (u.phoneme_starts.size() != u.phonemes.size() + 1) {
+      std::vector<int> starts = AlignPhonemes(trained.audio_hmm, u.AudioOnly());
+      if (!starts.empty()) {
+        starts.push_back(u.NumFrames());
+        u.phoneme_starts = std::move(starts);
+      }
+    }
+  }
+
   Bundle b;
+  b.phone_bigram = bigram.ToText();
+  b.state_means = StateMeans::Estimate(train, kOracleStates).Serialize();
   b.appearance = std::move(appearance);
   b.recognition = trained.audio_hmm;
   b.recognition.name = "recognition";

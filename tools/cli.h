@@ -16,4 +16,14 @@ inline bool ParseInt(const char* s, int lo, int hi, int* out) {
   return true;
 }
 
+// A finite number from lo to hi written in full.
+inline bool ParseDouble(const char* s, double lo, double hi, double* out) {
+  char* end = nullptr;
+  errno = 0;
+  const double v = std::strtod(s, &end);
+  if (errno != 0 || end == s || *end != '\0' || !(v >= lo && v <= hi)) return false;
+  *out = v;
+  return true;
+}
+
 }  // namespace chmm::tools

@@ -15,6 +15,7 @@
 #include "chmm/mfcc.h"
 #include "chmm/parallel.h"
 #include "chmm/resample.h"
+#include "chmm/training.h"
 
 namespace chmm::tools {
 
@@ -211,6 +212,17 @@ Eigen::MatrixXf VisualFeatures(const AppearanceModel& model, const SentenceFront
     video.row(i) = model.Project(fe.crops.data() + size_t(i) * crop_bytes).transpose();
   }
   return VideoToAudioRate(video, fe.mfcc.rows());
+}
+
+void Label(const Corpus& corpus, const std::string& id, bool from_words, const Dictionary& dict,
+           AvUtterance* u) {
+  if (from_words) {
+    u->phonemes = LabelsFromWords(corpus.Words(id), dict, corpus.WordAlignmentPath(id));
+    u->phoneme_starts.clear();
+  } else {
+    LabelsFromPhones(corpus.Phones(id), u->NumFrames(), corpus.PhoneAlignmentPath(id),
+                     &u->phonemes, &u->phoneme_starts);
+  }
 }
 
 }  // namespace chmm::tools

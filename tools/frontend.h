@@ -14,6 +14,7 @@
 #include "chmm/av_model.h"
 #include "chmm/corpus.h"
 #include "chmm/mouth_tracker.h"
+#include "chmm/units.h"
 
 namespace chmm::tools {
 
@@ -43,5 +44,11 @@ std::vector<SentenceFrontEnd> RunFrontEnds(const Corpus& corpus, const std::vect
 // Visual features at 100 Hz (T x 3 * num_coeffs): each frame's crop projected on the eigenmouths,
 // then up-sampled to the MFCC frames (resample.h).
 Eigen::MatrixXf VisualFeatures(const AppearanceModel& model, const SentenceFrontEnd& fe);
+
+// The labels of one sentence: from its phone alignment (phonemes and phoneme_starts), or, when
+// `from_words` (a flat start, GRID's official layout), from the word alignment and the dictionary
+// (phonemes only). Needs u->audio for the frame count.
+void Label(const Corpus& corpus, const std::string& id, bool from_words, const Dictionary& dict,
+           AvUtterance* u);
 
 }  // namespace chmm::tools

@@ -17,6 +17,17 @@ chmm_frontend_dep = declare_dependency(link_with : chmm_frontend,
   include_directories : include_directories('.'),
   dependencies : [libchmm_dep, libchmm_vision_dep, chmm_media_dep])
 
+# Line plots as PNG images (OpenCV only), for the tools' figures.
+chmm_plot = static_library('chmm-plot', files('plot.cc'),
+  dependencies : [opencv_dep])
+chmm_plot_dep = declare_dependency(link_with : chmm_plot,
+  include_directories : include_directories('.'),
+  dependencies : [opencv_dep])
+
 chmm_train = executable('chmm-train', files('chmm-train.cc'),
   dependencies : [chmm_frontend_dep, thread_dep],
+  install : true)
+
+chmm_eval = executable('chmm-eval', files('chmm-eval.cc'),
+  dependencies : [chmm_frontend_dep, chmm_plot_dep, thread_dep],
   install : true)

@@ -1,0 +1,448 @@
+// chmm-eval: the paper's objective evaluation (Sec. 7.2, Table 3) on any folder of the GRID layout.
+// Each sentence's audio is recognised once, converted by every system of the bundle, and the
+// predicted visual parameters are compared with the ones the bundle's appearance model measures
+// on the sentence's own video: AMSE (Eq. 20) and ACC (Eq. 21) over all frames, with an oracle and
+// the single-state baseline beside them.
+#include <time.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "chmm/bundle.h"
+#include "chmm/corpus.h"
+#include "chmm/evaluation.h"
+#include "chmm/fileutil.h"
+#include "chmm/parallel.h"
+#include "chmm/recognizer.h"
+#include "chmm/stream_converter.h"
+#include "chmm/training.h"
+#include "chmm/units.h"
+#include "cli.h"
+#include "frontend.h"
+#include "plot.h"
+
+namespace {
+
+const char kUsage[] =
+    "Usage: chmm-eval --data DIR --list FILE --bundle BUNDLE --json OUT.json [OPTIONS]\n"
+    "\n"
+    "Converts the audio of the sentences of FILE (a GRID folder of either layout) with every\n"
+    "system of BUNDLE and scores the predicted visual parameters against the ones the bundle's\n"
+    "appearance model measures on each sentence's video: AMSE (Eq. 20) and ACC (Eq. 21) over all\n"
+    "video frames (25 Hz), as in the paper's Table 3. Writes OUT.json and prints a table.\n"
+    "\n"
+    "Options:\n"
+    "  --plots DIR          PNG figures: predicted vs actual first coefficient (Fig. 7, 11) and\n"
+    "                       the conversion's objective per iteration (Fig. 10)\n"
+    "  --systems LIST       comma-separated systems of the bundle (default: all)\n"
+    "  --cache DIR          the front ends' cache (as chmm-train's --cache)\n"
+    "  --limit N            only the first N sentences of FILE\n"
+    "  --grammar G          phone-loop (default: the phone bigram) or grid-words (GRID's grammar)\n"
+    "  --max-iterations N   conversion EM iterations at most (default 10)\n"
+    "  --tolerance X        relative change that ends the conversion (default 1e-3)\n"
+    "  --lm-scale X         language model scale of the recogniser (default 8)\n"
+    "  --insertion-penalty X  log penalty a phoneme (default -4)\n"
+    "  --threads N          worker threads (default: the machine's cores)\n";
+
+int Usage(const std::string& why) {
+  std::fprintf(stderr, "chmm-eval: %s\n(chmm-eval --help for usage)\n", why.c_str());
+  return 2;
+}
+
+struct Args {
+  std::string data, list, bundle, json, plots, cache;
+  std::vector<std::string> systems;
+  int limit = 0, threads = 2;
+  chmm::StreamConverterOptions conv;
+};
+
+double ThreadCpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// 100 Hz rows sampled at the video frames (resample.h's convention: video frame k = frame 4k).
+Eigen::MatrixXf AtVideoRate(const Eigen::MatrixXf& x, int video_frames) {
+  Eigen::MatrixXf out(video_frames, x.cols());
+  for (int k = 0; k < video_frames; ++k) {
+    out.row(k) = x.row(std::min<Eigen::Index>(4 * k, x.rows() - 1));
+  }
+  return out;
+}
+
+// What one sentence gives, at 25 Hz.
+struct SentenceResult {
+  std::string id;
+  Eigen::MatrixXf actual;
+  std::map<std::string, Eigen::MatrixXf> predicted;  // system -> frames x P
+  std::map<std::string, std::vector<double>> objective;
+  std::map<std::string, int> iterations;
+  Eigen::MatrixXf oracle, viterbi, reference_phones;
+  chmm::ErrorCounts errors;
+  double audio_seconds = 0.0, cpu_seconds = 0.0;
+};
+
+std::string Num(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.4f", v);
+  return buf;
+}
+
+std::string ScoresJson(const chmm::ScoreAccumulator& acc) {
+  const chmm::Scores s = acc.Result();
+  return "{\"amse\": " + Num(s.amse) + ", \"acc\": " + Num(s.acc) +
+         ", \"first_coefficient_correlation\": " + Num(acc.Correlation(0)) + "}";
+}
+
+int Run(const Args& a) {
+  using namespace chmm;
+  const auto t0 = std::chrono::steady_clock::now();
+  const Bundle bundle = LoadBundle(a.bundle);
+  const Corpus corpus(a.data);
+  std::vector<std::string> ids = corpus.ReadList(a.list);
+  if (a.limit > 0 && static_cast<int>(ids.size()) > a.limit) ids.resize(a.limit);
+  if (ids.empty()) throw std::runtime_error(a.list + ": no sentences");
+
+  std::vector<const AvModel*> systems;
+  if (a.systems.empty()) {
+    for (const AvModel& m : bundle.systems) systems.push_back(&m);
+  } else {
+    for (const std::string& n : a.systems) systems.push_back(&bundle.System(n));
+  }
+  if (systems.empty()) throw std::runtime_error(a.bundle + ": no systems");
+  const AvModel* chmm_system = nullptr;  // the timed system, the baselines' model
+  for (const AvModel* m : systems) {
+    if (m->name == "ph-vi-chmm") chmm_system = m;
+  }
+  if (chmm_system == nullptr) chmm_system = systems.back();
+
+  const PhoneBigram bigram = bundle.phone_bigram.empty()
+                                 ? PhoneBigram()
+                                 : PhoneBigram::Parse(bundle.phone_bigram,
+                                                      a.bundle + "/phone-bigram.txt");
+  const Dictionary dict = Dictionary::Parse(bundle.dictionary, a.bundle + "/dictionary.txt");
+  const Recognizer recognizer(bundle.recognition, bigram, dict, a.conv.recognizer);
+  StateMeans oracle_means;
+  if (!bundle.state_means.empty()) {
+    oracle_means = StateMeans::Parse(bundle.state_means, a.bundle + "/state-means.bin");
+  } else {
+    std::fprintf(stderr, "chmm-eval: %s has no state-means.bin (made before chmm-train wrote "
+                         "it): no oracle\n", a.bundle.c_str());
+  }
+  const bool from_words = !corpus.HasPhoneAlignments();
+
+  std::fprintf(stderr, "front ends of %zu sentences ...\n", ids.size());
+  tools::FrontEndOptions fo;
+  fo.cache_dir = a.cache;
+  fo.num_threads = a.threads;
+  std::vector<tools::SentenceFrontEnd> fes = tools::RunFrontEnds(corpus, ids, fo);
+
+  std::vector<SentenceResult> results(fes.size());
+  std::vector<std::string> failures(fes.size());
+  std::atomic<int> done{0};
+  RunWorkers(a.threads, [&](int w) {
+    for (size_t i = w; i < fes.size(); i += a.threads) {
+      SentenceResult& r = results[i];
+      try {
+        const tools::SentenceFrontEnd& fe = fes[i];
+        r.id = fe.id;
+        AvUtterance ref;
+        ref.id = fe.id;
+        ref.audio = fe.mfcc;
+        tools::Label(corpus, fe.id, from_words, dict, &ref);
+        if (from_words) {  // no phone alignment: the recognition model's forced alignment
+          const Recognition f = recognizer.Align(ref.audio, ref.phonemes);
+          if (f.ok) {
+            ref.phonemes = f.Labels();
+            ref.phoneme_starts.clear();
+            for (const TimedUnit& u : f.phones) ref.phoneme_starts.push_back(u.start);
+            ref.phoneme_starts.push_back(ref.NumFrames());
+          }
+        }
+        const int video = fe.video_frames;
+        r.actual = AtVideoRate(tools::VisualFeatures(bundle.appearance, fe), video);
+        r.audio_seconds = fe.mfcc.rows() / 100.0;
+
+        const double c0 = ThreadCpuSeconds();
+        const Recognition rec = recognizer.Recognize(fe.mfcc);
+        if (!rec.ok) throw std::runtime_error("no recognition path");
+        const double recognition_cpu = ThreadCpuSeconds() - c0;
+        r.errors = PhoneErrors(ref.phonemes, rec.Labels());
+        for (const AvModel* m : systems) {
+          const double c1 = ThreadCpuSeconds();
+          const SegmentResult s = ConvertRecognized(*m, fe.mfcc, rec, a.conv);
+          if (m == chmm_system) r.cpu_seconds = recognition_cpu + ThreadCpuSeconds() - c1;
+          r.predicted[m->name] = AtVideoRate(s.visual, video);
+          r.objective[m->name] = s.objective;
+          r.iterations[m->name] = s.iterations;
+        }
+        // Baselines with the timed system: the single-state Viterbi prediction (no EM), and the
+        // conversion from the reference phonemes (a perfect recogniser).
+        StreamConverterOptions vo = a.conv;
+        vo.viterbi_only = true;
+        r.viterbi = AtVideoRate(ConvertRecognized(*chmm_system, fe.mfcc, rec, vo).visual, video);
+        if (ref.phoneme_starts.size() == ref.phonemes.size() + 1) {
+          Recognition truth;
+          truth.ok = true;
+          for (size_t k = 0; k < ref.phonemes.size(); ++k) {
+            truth.phones.push_back({ref.phonemes[k], ref.phoneme_starts[k],
+                                    ref.phoneme_starts[k + 1]});
+          }
+          r.reference_phones =
+              AtVideoRate(ConvertRecognized(*chmm_system, fe.mfcc, truth, a.conv).visual, video);
+          if (!oracle_means.empty()) {
+            r.oracle = MovingAverage(
+                AtVideoRate(oracle_means.Lookup(ref.phonemes, ref.phoneme_starts), video), 3);
+          }
+        }
+      } catch (const std::exception& e) {
+        failures[i] = e.what();
+      }
+      const int n = ++done;
+      if (n % 20 == 0 || n == static_cast<int>(fes.size())) {
+        std::fprintf(stderr, "converted %d/%zu sentences\n", n, fes.size());
+      }
+    }
+  });
+  for (size_t i = 0; i < fes.size(); ++i) {
+    if (!failures[i].empty()) throw std::runtime_error(ids[i] + ": " + failures[i]);
+  }
+
+  // Scores over all frames, accumulated in sentence order.
+  std::map<std::string, ScoreAccumulator> raw, smoothed;
+  ScoreAccumulator oracle, viterbi, reference;
+  ErrorCounts errors;
+  double audio_seconds = 0.0, cpu_seconds = 0.0;
+  long frames = 0;
+  for (const SentenceResult& r : results) {
+    for (const auto& [name, p] : r.predicted) {
+      raw[name].Add(p, r.actual);
+      smoothed[name].Add(MovingAverage(p, 3), r.actual);
+    }
+    if (r.oracle.rows() > 0) oracle.Add(r.oracle, r.actual);
+    viterbi.Add(r.viterbi, r.actual);
+    if (r.reference_phones.rows() > 0) reference.Add(r.reference_phones, r.actual);
+    errors.reference += r.errors.reference;
+    errors.substitutions += r.errors.substitutions;
+    errors.deletions += r.errors.deletions;
+    errors.insertions += r.errors.insertions;
+    audio_seconds += r.audio_seconds;
+    cpu_seconds += r.cpu_seconds;
+    frames += r.actual.rows();
+  }
+
+  std::ostringstream js;
+  js << "{\n  \"attribution\": \"" << "GRID corpus, Cooke et al. 2006, CC BY 4.0" << "\",\n";
+  js << "  \"data\": \"" << corpus.dir() << "\", \"list\": \"" << a.list << "\", \"sentences\": "
+     << ids.size() << ",\n";
+  js << "  \"frame_rate\": 25,\n  \"systems\": {";
+  bool first = true;
+  for (const AvModel* m : systems) {
+    const chmm::Scores sm = smoothed[m->name].Result();
+    double iters = 0.0;
+    for (const SentenceResult& r : results) iters += r.iterations.at(m->name);
+    std::string s = ScoresJson(raw[m->name]);
+    s.pop_back();
+    js << (first ? "" : ",") << "\n    \"" << m->name << "\": " << s << ", \"amse_smoothed\": "
+       << Num(sm.amse) << ", \"acc_smoothed\": " << Num(sm.acc) << ", \"mean_iterations\": "
+       << Num(iters / results.size()) << "}";
+    first = false;
+  }
+  js << "\n  },\n";
+  if (oracle.Result().frames > 0) js << "  \"oracle\": " << ScoresJson(oracle) << ",\n";
+  js << "  \"viterbi_baseline\": {\"system\": \"" << chmm_system->name
+     << "\", \"scores\": " << ScoresJson(viterbi) << "},\n";
+  if (reference.Result().frames > 0) {
+    js << "  \"reference_phones\": {\"system\": \"" << chmm_system->name
+       << "\", \"scores\": " << ScoresJson(reference) << "},\n";
+  }
+  js << "  \"phone_error_rate\": " << Num(errors.Rate()) << ",\n";
+  js << "  \"phone_errors\": {\"reference\": " << errors.reference << ", \"substitutions\": "
+     << errors.substitutions << ", \"deletions\": " << errors.deletions << ", \"insertions\": "
+     << errors.insertions << "},\n";
+  js << "  \"grammar\": \""
+     << (a.conv.recognizer.grammar == RecognizerOptions::Grammar::kGridWords ? "grid-words"
+                                                                             : "phone-loop")
+     << "\",\n";
+  js << "  \"audio_seconds\": " << Num(audio_seconds) << ",\n";
+  js << "  \"conversion_seconds\": " << Num(cpu_seconds) << ",\n";
+  js << "  \"conversion_system\": \"" << chmm_system->name << "\",\n";
+  js << "  \"frames\": " << frames << ",\n";
+  // How well the appearance model describes this folder's mouths.
+  {
+    double vp_resid = 0.0, vp_total = 0.0;
+    std::vector<uint8_t> all;
+    int64_t count = 0;
+    for (size_t i = 0; i < fes.size(); i += std::max<size_t>(1, fes.size() / 50)) {
+      const tools::SentenceFrontEnd& fe = fes[i];
+      const int size = bundle.appearance.CropSize();
+      for (int k = 0; k < fe.video_frames; k += 5) {
+        const uint8_t* crop = fe.crops.data() + static_cast<size_t>(k) * size;
+        all.insert(all.end(), crop, crop + size);
+        ++count;
+        const Eigen::VectorXf f = bundle.appearance.Project(crop);
+        std::vector<float> rec(size);
+        bundle.appearance.Expand(f, nullptr, rec.data());
+        for (int j = 0; j < size; ++j) {
+          const double x = crop[j], mu = bundle.appearance.Channel(j % 3).mean[j / 3];
+          vp_resid += (x - rec[j]) * (x - rec[j]);
+          vp_total += (x - mu) * (x - mu);
+        }
+      }
+    }
+    js << "  \"appearance\": {\"variance_preserved\": " << Num(1.0 - vp_resid / vp_total)
+       << ", \"psnr_db\": " << Num(bundle.appearance.ReconstructionPsnr(all.data(), count))
+       << ", \"crops\": " << count << "},\n";
+  }
+  js << "  \"elapsed_seconds\": "
+     << Num(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()) << "\n}\n";
+  WriteFileAtomic(a.json, js.str());
+
+  std::printf("%-14s %8s %8s %10s %10s\n", "system", "AMSE", "ACC", "ACC(3-avg)", "r(coef 1)");
+  for (const AvModel* m : systems) {
+    const Scores s = raw[m->name].Result();
+    std::printf("%-14s %8.3f %8.4f %10.4f %10.4f\n", m->name.c_str(), s.amse, s.acc,
+                smoothed[m->name].Result().acc, raw[m->name].Correlation(0));
+  }
+  auto line = [](const char* name, const ScoreAccumulator& acc) {
+    const Scores s = acc.Result();
+    if (s.frames > 0) {
+      std::printf("%-14s %8.3f %8.4f %10s %10.4f\n", name, s.amse, s.acc, "", acc.Correlation(0));
+    }
+  };
+  line("oracle", oracle);
+  line("viterbi", viterbi);
+  line("ref-phones", reference);
+  std::printf("phone error rate %.2f%% (%d phonemes); %s: %.2f s CPU for %.1f s of audio "
+              "(%.1f x real time); %ld frames\n",
+              100.0 * errors.Rate(), errors.reference, chmm_system->name.c_str(), cpu_seconds,
+              audio_seconds, audio_seconds / std::max(1e-9, cpu_seconds), frames);
+
+  if (!a.plots.empty()) {
+    std::filesystem::create_directories(a.plots);
+    std::vector<plot::Figure> panels;
+    for (size_t i = 0; i < std::min<size_t>(6, results.size()); ++i) {
+      const SentenceResult& r = results[i];
+      plot::Figure f;
+      f.title = r.id + " (" + chmm_system->name + "), first visual parameter";
+      f.x_label = "video frame (25 Hz)";
+      f.y_label = "coefficient 1";
+      f.height = 260;
+      plot::Series actual{"actual", {}, {}, true}, pred{"predicted", {}, {}, false};
+      for (Eigen::Index t = 0; t < r.actual.rows(); ++t) {
+        actual.y.push_back(r.actual(t, 0));
+        pred.y.push_back(r.predicted.at(chmm_system->name)(t, 0));
+      }
+      f.series = {pred, actual};
+      panels.push_back(f);
+    }
+    plot::WritePngStack(panels, a.plots + "/first-coefficient.png");
+    plot::Figure conv;
+    conv.title = "EM-based A/V conversion (" + chmm_system->name + "): objective per iteration";
+    conv.x_label = "iteration";
+    conv.y_label = "log-likelihood per frame";
+    for (size_t i = 0; i < std::min<size_t>(8, results.size()); ++i) {
+      plot::Series s{results[i].id, {}, results[i].objective.at(chmm_system->name), false};
+      conv.series.push_back(s);
+    }
+    plot::WritePng(conv, a.plots + "/convergence.png");
+    plot::Figure all;
+    all.title = results[0].id + ": first visual parameter, every system";
+    all.x_label = "video frame (25 Hz)";
+    all.y_label = "coefficient 1";
+    plot::Series actual{"actual", {}, {}, true};
+    for (Eigen::Index t = 0; t < results[0].actual.rows(); ++t) actual.y.push_back(results[0].actual(t, 0));
+    for (const AvModel* m : systems) {
+      plot::Series s{m->name, {}, {}, false};
+      const Eigen::MatrixXf& p = results[0].predicted.at(m->name);
+      for (Eigen::Index t = 0; t < p.rows(); ++t) s.y.push_back(p(t, 0));
+      all.series.push_back(s);
+    }
+    all.series.push_back(actual);
+    plot::WritePng(all, a.plots + "/systems.png");
+    std::fprintf(stderr, "wrote %s/{first-coefficient,convergence,systems}.png\n", a.plots.c_str());
+  }
+  std::fprintf(stderr, "wrote %s\n", a.json.c_str());
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Args a;
+  a.threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    if (arg == "-h" || arg == "--help") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    }
+    if (i + 1 >= argc) return Usage(arg + " needs a value");
+    const char* v = argv[++i];
+    auto need_int = [&](int lo, int hi, int* out) {
+      if (!chmm::tools::ParseInt(v, lo, hi, out)) {
+        throw std::invalid_argument(arg + " wants a whole number from " + std::to_string(lo) +
+                                    " to " + std::to_string(hi) + ", not '" + v + "'");
+      }
+    };
+    auto need_double = [&](double lo, double hi, double* out) {
+      if (!chmm::tools::ParseDouble(v, lo, hi, out)) {
+        throw std::invalid_argument(arg + " wants a number from " + std::to_string(lo) + " to " +
+                                    std::to_string(hi) + ", not '" + v + "'");
+      }
+    };
+    try {
+      if (arg == "--data") a.data = v;
+      else if (arg == "--list") a.list = v;
+      else if (arg == "--bundle") a.bundle = v;
+      else if (arg == "--json") a.json = v;
+      else if (arg == "--plots") a.plots = v;
+      else if (arg == "--cache") a.cache = v;
+      else if (arg == "--limit") need_int(1, 1 << 30, &a.limit);
+      else if (arg == "--threads") need_int(1, 256, &a.threads);
+      else if (arg == "--max-iterations") need_int(0, 1000, &a.conv.conversion.max_iterations);
+      else if (arg == "--tolerance") need_double(0.0, 1.0, &a.conv.conversion.tolerance);
+      else if (arg == "--lm-scale") need_double(0.0, 1000.0, &a.conv.recognizer.lm_scale);
+      else if (arg == "--insertion-penalty") {
+        need_double(-1000.0, 1000.0, &a.conv.recognizer.insertion_penalty);
+      } else if (arg == "--grammar") {
+        const std::string g = v;
+        if (g == "phone-loop") a.conv.recognizer.grammar = chmm::RecognizerOptions::Grammar::kPhoneLoop;
+        else if (g == "grid-words") a.conv.recognizer.grammar = chmm::RecognizerOptions::Grammar::kGridWords;
+        else return Usage("--grammar is phone-loop or grid-words, not '" + g + "'");
+      } else if (arg == "--systems") {
+        std::stringstream ss(v);
+        std::string name;
+        while (std::getline(ss, name, ',')) {
+          chmm::FindSystem(name);  // throws naming the valid ones
+          a.systems.push_back(name);
+        }
+        if (a.systems.empty()) return Usage("--systems is empty");
+      } else {
+        return Usage("unknown option " + arg);
+      }
+    } catch (const std::exception& e) {
+      return Usage(e.what());
+    }
+  }
+  if (a.data.empty() || a.list.empty() || a.bundle.empty() || a.json.empty()) {
+    return Usage("--data, --list, --bundle and --json are required");
+  }
+  try {
+    return Run(a);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "chmm-eval: %s\n", e.what());
+    return 1;
+  }
+}
