@@ -20,6 +20,7 @@
 // The `chmm` plugin: the project's elements, each a thin GObject wrapper around libchmm.
 #include <gst/gst.h>
 
+#include "gstchmmconvert.h"
 #include "gstmfccextract.h"
 #include "gstmouthtrack.h"
 
@@ -36,11 +37,12 @@ static gboolean plugin_init(GstPlugin* plugin) {
   gboolean ret = FALSE;
 
   ret |= GST_ELEMENT_REGISTER(mfccextract, plugin);
+  ret |= GST_ELEMENT_REGISTER(chmmconvert, plugin);
   ret |= GST_ELEMENT_REGISTER(mouthtrack, plugin);
 
   return ret;
 }
 
 GST_PLUGIN_DEFINE(GST_VERSION_MAJOR, GST_VERSION_MINOR, chmm,
-                  "Coupled-HMM speech animation: audio and visual front ends", plugin_init,
-                  VERSION, "LGPL", PACKAGE, CHMM_PACKAGE_ORIGIN)
+                  "Coupled-HMM speech animation: audio and visual front ends, A/V conversion",
+                  plugin_init, VERSION, "LGPL", PACKAGE, CHMM_PACKAGE_ORIGIN)

@@ -45,6 +45,7 @@ struct GstDeleter {
   void operator()(GstCaps* c) const { gst_caps_unref(c); }
   void operator()(GstEvent* e) const { gst_event_unref(e); }
   void operator()(GstMessage* m) const { gst_message_unref(m); }
+  void operator()(GstQuery* q) const { gst_query_unref(q); }
   void operator()(GstObject* o) const { gst_object_unref(o); }
   void operator()(GstBus* b) const { gst_object_unref(b); }
   void operator()(GstElement* e) const { gst_object_unref(e); }

@@ -52,6 +52,14 @@ exe = executable('test-mfccextract', files('test_mfccextract.cc'),
   cpp_args : ['-DCHMM_PLUGIN_BUILD_DIR="' + plugin_build_dir + '"'])
 test('mfccextract', exe, env : gst_env, protocol : 'gtest', timeout : 120, depends : [chmm_plugin])
 
+# chmmconvert on a synthetic bundle the test writes; the viseme meta's code is compiled in too, to
+# read the metas through its public functions.
+exe = executable('test-chmmconvert', files('test_chmmconvert.cc', '../plugins/gstchmmmeta.cpp'),
+  include_directories : include_directories('../plugins'),
+  dependencies : [gst_test_dep, libchmm_dep, test_util_dep],
+  cpp_args : ['-DCHMM_PLUGIN_BUILD_DIR="' + plugin_build_dir + '"'])
+test('chmmconvert', exe, env : gst_env, protocol : 'gtest', timeout : 300, depends : [chmm_plugin])
+
 # chmm-features against the independent numpy implementation of the HTK definitions, on GRID's test
 # split (the issue's acceptance figures: correlation > 0.995, MAE < 5 % of std, frames within 2).
 python3_prog = find_program('/usr/bin/python3', 'python3')
