@@ -50,6 +50,11 @@ const char kUsage[] =
     "  --grammar G          phone-loop (default: the phone bigram) or grid-words (GRID's grammar)\n"
     "  --max-iterations N   conversion EM iterations at most (default 10)\n"
     "  --tolerance X        relative change that ends the conversion (default 1e-3)\n"
+    "  --weighting W        the M step's component weights: posterior (default; EM, A.15),\n"
+    "                       printed (Eq. 9 as printed, w counted twice) or prior (state\n"
+    "                       occupation x component weight)\n"
+    "  --merge-visual       convert with each visual GMM merged into one Gaussian (its mean and\n"
+    "                       variance); the visual chain's posteriors then follow the audio more\n"
     "  --lm-scale X         language model scale of the recogniser (default 8)\n"
     "  --insertion-penalty X  log penalty a phoneme (default -4)\n"
     "  --threads N          worker threads (default: the machine's cores)\n";
@@ -63,6 +68,7 @@ struct Args {
   std::string data, list, bundle, json, plots, cache;
   std::vector<std::string> systems;
   int limit = 0, threads = 2;
+  bool merge_visual = false;
   chmm::StreamConverterOptions conv;
 };
 
@@ -108,7 +114,10 @@ std::string ScoresJson(const chmm::ScoreAccumulator& acc) {
 int Run(const Args& a) {
   using namespace chmm;
   const auto t0 = std::chrono::steady_clock::now();
-  const Bundle bundle = LoadBundle(a.bundle);
+  Bundle bundle = LoadBundle(a.bundle);
+  if (a.merge_visual) {
+    for (AvModel& m : bundle.systems) MergeAvMixtures(&m, Feature::kVisual);
+  }
   const Corpus corpus(a.data);
   std::vector<std::string> ids = corpus.ReadList(a.list);
   if (a.limit > 0 && static_cast<int>(ids.size()) > a.limit) ids.resize(a.limit);
@@ -271,6 +280,12 @@ int Run(const Args& a) {
   js << "  \"phone_errors\": {\"reference\": " << errors.reference << ", \"substitutions\": "
      << errors.substitutions << ", \"deletions\": " << errors.deletions << ", \"insertions\": "
      << errors.insertions << "},\n";
+  js << "  \"visual_mixtures\": \"" << (a.merge_visual ? "merged" : "trained") << "\",\n";
+  js << "  \"weighting\": \""
+     << (a.conv.conversion.weighting == ComponentWeighting::kPosterior ? "posterior"
+         : a.conv.conversion.weighting == ComponentWeighting::kPrinted ? "printed"
+                                                                        : "prior")
+     << "\",\n";
   js << "  \"grammar\": \""
      << (a.conv.recognizer.grammar == RecognizerOptions::Grammar::kGridWords ? "grid-words"
                                                                              : "phone-loop")
@@ -388,6 +403,10 @@ int main(int argc, char** argv) {
       std::fputs(kUsage, stdout);
       return 0;
     }
+    if (arg == "--merge-visual") {
+      a.merge_visual = true;
+      continue;
+    }
     if (i + 1 >= argc) return Usage(arg + " needs a value");
     const char* v = argv[++i];
     auto need_int = [&](int lo, int hi, int* out) {
@@ -416,6 +435,13 @@ int main(int argc, char** argv) {
       else if (arg == "--lm-scale") need_double(0.0, 1000.0, &a.conv.recognizer.lm_scale);
       else if (arg == "--insertion-penalty") {
         need_double(-1000.0, 1000.0, &a.conv.recognizer.insertion_penalty);
+      } else if (arg == "--weighting") {
+        const std::string g = v;
+        using W = chmm::ComponentWeighting;
+        if (g == "posterior") a.conv.conversion.weighting = W::kPosterior;
+        else if (g == "printed") a.conv.conversion.weighting = W::kPrinted;
+        else if (g == "prior") a.conv.conversion.weighting = W::kPrior;
+        else return Usage("--weighting is posterior, printed or prior, not '" + g + "'");
       } else if (arg == "--grammar") {
         const std::string g = v;
         if (g == "phone-loop") a.conv.recognizer.grammar = chmm::RecognizerOptions::Grammar::kPhoneLoop;

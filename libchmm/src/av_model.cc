@@ -895,6 +895,21 @@ void SplitAvMixtures(AvModel* model, Feature f, int target_components) {
   }
 }
 
+void MergeAvMixtures(AvModel* model, Feature f, double variance_floor) {
+  for (ChainParams& c : model->chains) {
+    for (StreamParams& s : c.streams) {
+      if (s.feature != f) continue;
+      for (DiagGmm& g : s.gmms) {
+        const Eigen::RowVectorXd mean = g.weights().transpose() * g.means();
+        const Eigen::RowVectorXd second =
+            g.weights().transpose() * (g.variances() + g.means().cwiseProduct(g.means())).matrix();
+        const Eigen::MatrixXd var = (second - mean.cwiseProduct(mean)).cwiseMax(variance_floor);
+        g = DiagGmm(Eigen::VectorXd::Ones(1), Eigen::MatrixXd(mean), var);
+      }
+    }
+  }
+}
+
 void SplitAvMixtures(AvModel* model, int target_components) {
   for (Feature f : {Feature::kAudio, Feature::kVisual, Feature::kJoint}) {
     SplitAvMixtures(model, f, target_components);

@@ -191,16 +191,20 @@ ConversionResult ConvertEm(const AvModel& model, const AvUtterance& utt,
           if (classes[p] == terms.distinct[i]) occ += gamma.col(static_cast<Eigen::Index>(p));
         }
         if (!(occ.maxCoeff() > 0.0)) continue;
-        // γ_t(q, k) = occupation x component share (A.15).
+        const DiagGmm& g = model.chains[vs.chain].streams[vs.stream].gmms[terms.distinct[i]];
+        // γ_t(q, k) = occupation x component share (A.15); or the variants of ConversionOptions.
         Eigen::MatrixXd r = terms.comp[i];
+        const Eigen::RowVectorXd w = g.weights().transpose();
         for (Eigen::Index t = 0; t < frames; ++t) {
-          if (occ[t] > 0.0) {
-            r.row(t) = ((r.row(t).array() - terms.total[i][t]).exp() * occ[t]).matrix();
-          } else {
+          if (!(occ[t] > 0.0)) {
             r.row(t).setZero();
+          } else if (opts.weighting == ComponentWeighting::kPrior) {
+            r.row(t) = w * occ[t];
+          } else {
+            r.row(t) = ((r.row(t).array() - terms.total[i][t]).exp() * occ[t]).matrix();
+            if (opts.weighting == ComponentWeighting::kPrinted) r.row(t).array() *= w.array();
           }
         }
-        const DiagGmm& g = model.chains[vs.chain].streams[vs.stream].gmms[terms.distinct[i]];
         num.noalias() += r * g.means_invvars().middleCols(vs.offset, dv);
         den.noalias() += r * g.inv_vars().middleCols(vs.offset, dv);
       }
@@ -222,10 +226,13 @@ ConversionResult ConvertEm(const AvModel& model, const AvUtterance& utt,
     }
   }
   res.objective.push_back(step(nullptr) / frames);
-  // EM's guarantee, checked by the same monitor as training's (it throws on a fall).
-  ConvergenceMonitor monitor(utt.id + ": A/V conversion", 0.0,
-                             static_cast<int>(res.objective.size()));
-  for (double objective : res.objective) monitor.Report(objective);
+  // EM's guarantee, checked by the same monitor as training's (it throws on a fall). The other
+  // weightings are not EM and have no such guarantee.
+  if (opts.weighting == ComponentWeighting::kPosterior) {
+    ConvergenceMonitor monitor(utt.id + ": A/V conversion", 0.0,
+                               static_cast<int>(res.objective.size()));
+    for (double objective : res.objective) monitor.Report(objective);
+  }
   res.visual = std::move(u.visual);
   return res;
 }

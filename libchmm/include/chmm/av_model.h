@@ -251,6 +251,9 @@ AvUpdateStats UpdateAvModel(const AvUpdateOptions& opts, const AvAccumulator& ac
 // HHEd MU on every GMM of the model's streams of feature f (all streams when f is omitted).
 void SplitAvMixtures(AvModel* model, int target_components);
 void SplitAvMixtures(AvModel* model, Feature f, int target_components);
+// Each GMM of the streams of feature f replaced by the single Gaussian with its mean and variance
+// (moment matching; variances floored at variance_floor).
+void MergeAvMixtures(AvModel* model, Feature f, double variance_floor = 1e-6);
 
 // The paper's second stage (Sec. 3.4): a single-chain model of chain `chain` of an FHMM or CHMM
 // (the A-HMM or the V-HMM), whose transitions are the chain's stay probabilities with the chains

@@ -33,7 +33,16 @@
 
 namespace chmm {
 
+// How the M step weights each state's mixture components.
+enum class ComponentWeighting {
+  kPosterior,  // γ_t(q, k) of A.15: the EM maximiser of Eq. 5 (the objective never falls)
+  kPrinted,    // γ_t(q, k) w_qk: Eq. 9-11 as printed, the weight counted twice
+  kPrior,      // γ_t(q) w_qk: state occupation times the component's prior weight (Eq. 8 without
+               // the Gaussian's exponential): each state's precision-weighted mixture centre
+};
+
 struct ConversionOptions {
+  ComponentWeighting weighting = ComponentWeighting::kPosterior;
   int max_iterations = 10;
   double tolerance = 1e-3;
   std::string Validate() const;
