@@ -109,3 +109,12 @@ exe = executable('test-chmm-train', files('test_chmm_train.cc'),
   dependencies : [test_util_dep, dependency('gtest', main : true)],
   cpp_args : ['-DCHMM_TRAIN_EXE="' + chmm_train.full_path() + '"'])
 test('chmm_train', exe, env : base_env, protocol : 'gtest', timeout : 600, depends : [chmm_train])
+
+# chmm-eval and chmm-convert on a small bundle trained from GRID in the suite's set-up.
+exe = executable('test-chmm-eval', files('test_chmm_eval.cc'),
+  dependencies : [test_util_dep, dependency('gtest', main : true)],
+  cpp_args : ['-DCHMM_TRAIN_EXE="' + chmm_train.full_path() + '"',
+              '-DCHMM_EVAL_EXE="' + chmm_eval.full_path() + '"',
+              '-DCHMM_CONVERT_EXE="' + chmm_convert.full_path() + '"'])
+test('chmm_eval', exe, env : base_env, protocol : 'gtest', timeout : 600,
+  depends : [chmm_train, chmm_eval, chmm_convert])

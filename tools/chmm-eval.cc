@@ -107,7 +107,10 @@ std::string Num(double v) {
 
 std::string ScoresJson(const chmm::ScoreAccumulator& acc) {
   const chmm::Scores s = acc.Result();
+  double first3 = 0.0;
+  for (int i = 0; i < 3; ++i) first3 += acc.Correlation(i) / 3.0;
   return "{\"amse\": " + Num(s.amse) + ", \"acc\": " + Num(s.acc) +
+         ", \"acc_first_three\": " + Num(first3) +
          ", \"first_coefficient_correlation\": " + Num(acc.Correlation(0)) + "}";
 }
 
@@ -324,16 +327,22 @@ int Run(const Args& a) {
      << Num(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()) << "\n}\n";
   WriteFileAtomic(a.json, js.str());
 
-  std::printf("%-14s %8s %8s %10s %10s\n", "system", "AMSE", "ACC", "ACC(3-avg)", "r(coef 1)");
+  auto first3 = [](const ScoreAccumulator& acc) {
+    return (acc.Correlation(0) + acc.Correlation(1) + acc.Correlation(2)) / 3.0;
+  };
+  std::printf("%-14s %8s %8s %10s %10s %10s\n", "system", "AMSE", "ACC", "ACC(3-avg)",
+              "ACC(1-3)", "r(coef 1)");
   for (const AvModel* m : systems) {
     const Scores s = raw[m->name].Result();
-    std::printf("%-14s %8.3f %8.4f %10.4f %10.4f\n", m->name.c_str(), s.amse, s.acc,
-                smoothed[m->name].Result().acc, raw[m->name].Correlation(0));
+    std::printf("%-14s %8.3f %8.4f %10.4f %10.4f %10.4f\n", m->name.c_str(), s.amse, s.acc,
+                smoothed[m->name].Result().acc, first3(raw[m->name]),
+                raw[m->name].Correlation(0));
   }
-  auto line = [](const char* name, const ScoreAccumulator& acc) {
+  auto line = [&](const char* name, const ScoreAccumulator& acc) {
     const Scores s = acc.Result();
     if (s.frames > 0) {
-      std::printf("%-14s %8.3f %8.4f %10s %10.4f\n", name, s.amse, s.acc, "", acc.Correlation(0));
+      std::printf("%-14s %8.3f %8.4f %10s %10.4f %10.4f\n", name, s.amse, s.acc, "", first3(acc),
+                  acc.Correlation(0));
     }
   };
   line("oracle", oracle);

@@ -31,3 +31,7 @@ chmm_train = executable('chmm-train', files('chmm-train.cc'),
 chmm_eval = executable('chmm-eval', files('chmm-eval.cc'),
   dependencies : [chmm_frontend_dep, chmm_plot_dep, thread_dep],
   install : true)
+
+chmm_convert = executable('chmm-convert', files('chmm-convert.cc'),
+  dependencies : [libchmm_dep, chmm_media_dep],
+  install : true)

@@ -1,0 +1,151 @@
+// chmm-eval and chmm-convert on real GRID sentences with a small bundle trained here: the JSON's
+// fields and their ranges, the plots, the exports, and one-line errors for bad input.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <regex>
+#include <string>
+
+#include "chmm/fileutil.h"
+#include "chmm/htk.h"
+#include "testutil.h"
+
+namespace chmm {
+namespace {
+
+namespace fs = std::filesystem;
+using test::Quote;
+
+// One bundle for the whole suite (training it takes most of the suite's time).
+class ChmmEval : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    grid_ = test::GridDirOrEmpty();
+    if (grid_.empty()) return;
+    dir_ = test::TempDir() + "/eval";
+    fs::remove_all(dir_);
+    const test::ToolRun r = test::RunTool(
+        CHMM_TRAIN_EXE, "--data " + Quote(grid_) + " --list train.txt --limit 24 --val val.txt" +
+                            " --val-limit 4 --max-components 2 --max-iterations 3 --per-sentence 2"
+                            " --out " + Quote(dir_ + "/bundle") + " --cache " +
+                            Quote(dir_ + "/cache"));
+    trained_ = r.status == 0;
+    if (!trained_) train_err_ = r.err;
+  }
+  void SetUp() override {
+    if (grid_.empty()) {
+      if (test::InCi()) FAIL() << "GRID is required under CI=true";
+      GTEST_SKIP() << "GRID not found (set CHMM_GRID_DIR)";
+    }
+    ASSERT_TRUE(trained_) << train_err_;
+  }
+  static std::string grid_, dir_, train_err_;
+  static bool trained_;
+};
+std::string ChmmEval::grid_, ChmmEval::dir_, ChmmEval::train_err_;
+bool ChmmEval::trained_ = false;
+
+double Field(const std::string& js, const std::string& pattern) {
+  std::smatch m;
+  const std::regex re(pattern + "\\s*:\\s*(-?[0-9.eE+-]+)");
+  if (!std::regex_search(js, m, re)) {
+    ADD_FAILURE() << "no " << pattern << " in " << js;
+    return 0.0;
+  }
+  return std::stod(m[1].str());
+}
+
+TEST_F(ChmmEval, JsonHasEveryFieldOfTheIssue) {
+  const std::string out = dir_ + "/eval.json", plots = dir_ + "/plots";
+  const test::ToolRun r = test::RunTool(
+      CHMM_EVAL_EXE, "--data " + Quote(grid_) + " --list test.txt --limit 4 --bundle " +
+                         Quote(dir_ + "/bundle") + " --json " + Quote(out) + " --plots " +
+                         Quote(plots) + " --cache " + Quote(dir_ + "/cache"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  const std::string js = ReadFileBytes(out);
+  for (const char* n : {"ph-hmm", "ph-mshmm", "ph-fhmm", "ph-vi-fhmm", "ph-chmm", "ph-vi-chmm"}) {
+    const std::string sys = "\"" + std::string(n) + "\": \\{\"amse\"";
+    EXPECT_TRUE(std::regex_search(js, std::regex(sys))) << n << "\n" << js;
+  }
+  for (const char* key : {"\"systems\"", "\"oracle\"", "\"phone_error_rate\"",
+                                 "\"audio_seconds\"", "\"conversion_seconds\"", "\"frames\"",
+                                 "\"appearance\"", "\"variance_preserved\"", "\"psnr_db\""}) {
+    EXPECT_NE(js.find(key), std::string::npos) << key;
+  }
+  const double per = Field(js, "\"phone_error_rate\"");
+  EXPECT_GE(per, 0.0);
+  EXPECT_LT(per, 1.0);
+  const double acc = Field(js, "\"ph-vi-chmm\": \\{\"amse\": [0-9.]+, \"acc\"");
+  EXPECT_GT(acc, -1.0);
+  EXPECT_LT(acc, 1.0);
+  EXPECT_GT(Field(js, "\"oracle\": \\{\"amse\""), 0.0);
+  // 4 GRID sentences of 3 s: 75 video frames each.
+  EXPECT_NEAR(Field(js, "\"frames\""), 300, 8);
+  EXPECT_NEAR(Field(js, "\"audio_seconds\""), 12.0, 0.5);
+  EXPECT_GT(Field(js, "\"conversion_seconds\""), 0.0);
+  for (const char* png : {"first-coefficient.png", "convergence.png", "systems.png"}) {
+    EXPECT_GT(fs::file_size(plots + "/" + png), 1000u) << png;
+  }
+  // A GRID folder in the official layout gives the same recognition (the reference comes from the
+  // words, aligned by the recognition model); checked on the shared layout's fields only here.
+}
+
+TEST_F(ChmmEval, ConvertExportsTimingsAndParameters) {
+  const std::string wav = grid_ + "/video/bbaf2n.mkv";
+  const std::string vis = dir_ + "/v.htk", js = dir_ + "/t.json", tsv = dir_ + "/v.tsv";
+  const test::ToolRun r = test::RunTool(
+      CHMM_CONVERT_EXE, "--bundle " + Quote(dir_ + "/bundle") + " --audio " + Quote(wav) +
+                            " --visual " + Quote(vis) + " --timings " + Quote(js) +
+                            " --visemes-tsv " + Quote(tsv) + " --rate 25");
+  ASSERT_EQ(r.status, 0) << r.err;
+  const HtkFeatures f = ReadHtk(vis);
+  EXPECT_EQ(f.dim, 90);
+  EXPECT_EQ(f.sample_period, 400000);
+  EXPECT_NEAR(static_cast<double>(f.frames), 74, 2);  // 2.96 s at 25 Hz
+  const std::string timings = ReadFileBytes(js);
+  EXPECT_NE(timings.find("\"phones\": [{\"label\": \"SIL\", \"start\": 0.00"), std::string::npos)
+      << timings;
+  EXPECT_NE(timings.find("\"visemes\""), std::string::npos);
+  const std::string v = ReadFileBytes(tsv);
+  EXPECT_TRUE(std::regex_search(v, std::regex("^0\\.00\t[0-9.]+\t[a-z0-9]+\n"))) << v;
+  // The known transcript: forced alignment gives GRID's words' phonemes.
+  const test::ToolRun t = test::RunTool(
+      CHMM_CONVERT_EXE, "--bundle " + Quote(dir_ + "/bundle") + " --audio " + Quote(wav) +
+                            " --text 'bin blue at f two now' --phones-tsv " + Quote(tsv));
+  ASSERT_EQ(t.status, 0) << t.err;
+  EXPECT_NE(t.err.find("B IH N B L UW AE T EH F T UW N AW"), std::string::npos) << t.err;
+}
+
+TEST_F(ChmmEval, BadInputGivesOneLineErrors) {
+  const std::string b = Quote(dir_ + "/bundle");
+  struct Case {
+    std::string exe, args, message;
+  } cases[] = {
+      {CHMM_EVAL_EXE, "--data " + Quote(grid_) + " --list test.txt --bundle /nonexistent --json x",
+       "/nonexistent"},
+      {CHMM_EVAL_EXE, "--data " + Quote(grid_) + " --list nosuch.txt --bundle " + b + " --json x",
+       "nosuch.txt"},
+      {CHMM_EVAL_EXE, "--data " + Quote(grid_) + " --list test.txt --bundle " + b +
+                          " --json x --systems ph-xyz", "ph-xyz"},
+      {CHMM_EVAL_EXE, "--data " + Quote(grid_) + " --list test.txt", "required"},
+      {CHMM_EVAL_EXE, "--data " + Quote(grid_) + " --list test.txt --bundle " + b +
+                          " --json x --grammar words", "--grammar"},
+      {CHMM_CONVERT_EXE, "--bundle " + b + " --audio /nonexistent.wav --timings x", "nonexistent"},
+      {CHMM_CONVERT_EXE, "--bundle " + b + " --audio " + Quote(grid_ + "/video/bbaf2n.mkv") +
+                             " --timings x --text 'bin zebra'", "zebra"},
+      {CHMM_CONVERT_EXE, "--bundle " + b + " --audio " + Quote(grid_ + "/video/bbaf2n.mkv"),
+       "at least one output"},
+      {CHMM_CONVERT_EXE, "--bundle " + b + " --audio " + Quote(grid_ + "/video/bbaf2n.mkv") +
+                             " --timings x --system ph-nope", "ph-nope"},
+  };
+  for (const Case& c : cases) {
+    const test::ToolRun r = test::RunTool(c.exe, c.args);
+    EXPECT_NE(r.status, 0) << c.args;
+    EXPECT_NE(r.err.find(c.message), std::string::npos) << c.args << "\n" << r.err;
+    EXPECT_LE(std::count(r.err.begin(), r.err.end(), '\n'), 2) << r.err;
+  }
+}
+
+}  // namespace
+}  // namespace chmm
