@@ -94,6 +94,7 @@ enum {
   PROP_MAX_SEGMENT_DURATION,
   PROP_GRAMMAR,
   PROP_VITERBI_ONLY,
+  PROP_MERGE_VISUAL_MIXTURES,
   PROP_TEXT,
   PROP_POST_MESSAGES,
 };
@@ -134,6 +135,7 @@ struct GstChmmConvertSettings {
       gst_util_uint64_scale_int(kDefaults.max_segment, GST_SECOND, kFrameRate);
   GstChmmConvertGrammar grammar = DEFAULT_GRAMMAR;
   bool viterbi_only = kDefaults.viterbi_only;
+  bool merge_visual_mixtures = false;
   bool has_text = false;  // text is NULL
   std::string text;
   bool post_messages = DEFAULT_POST_MESSAGES;
@@ -154,6 +156,7 @@ struct GstChmmConvertState {
   // Made at READY->PAUSED from a snapshot of the properties; they refer to the bundle.
   GstChmmConvertSettings run;  // the snapshot
   const chmm::AvModel* system = nullptr;
+  std::unique_ptr<chmm::AvModel> merged;  // the system with one Gaussian a visual state, if asked
   std::unique_ptr<chmm::Recognizer> recognizer;
   std::unique_ptr<chmm::StreamConverter> converter;
   chmm::StreamConverterOptions opts;
@@ -304,6 +307,19 @@ static void gst_chmm_convert_class_init(GstChmmConvertClass* klass) {
                            "Mixture centres of the recognised states, no EM (Sec. 4 baseline)",
                            defaults.viterbi_only, flags));
   /**
+   * GstChmmConvert:merge-visual-mixtures:
+   *
+   * Convert with each visual state's mixture replaced by one Gaussian of the same mean and
+   * variance. The EM iteration then stops seeking the nearest mixture component, and the visual
+   * chain follows the audio more; on GRID's validation split this raised the ACC of every system
+   * with a visual stream (docs/results.md).
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_MERGE_VISUAL_MIXTURES,
+      g_param_spec_boolean("merge-visual-mixtures", "Merge visual mixtures",
+                           "Convert with one Gaussian a visual state (moment-matched)", FALSE,
+                           flags));
+  /**
    * GstChmmConvert:text:
    *
    * The transcript of the whole stream (words as the bundle's dictionary spells them). When set,
@@ -403,6 +419,9 @@ static void gst_chmm_convert_set_property(GObject* object, guint prop_id, const 
     case PROP_VITERBI_ONLY:
       p.viterbi_only = g_value_get_boolean(value);
       break;
+    case PROP_MERGE_VISUAL_MIXTURES:
+      p.merge_visual_mixtures = g_value_get_boolean(value);
+      break;
     case PROP_TEXT: {
       const gchar* s = g_value_get_string(value);
       p.has_text = s != nullptr;
@@ -446,6 +465,9 @@ static void gst_chmm_convert_get_property(GObject* object, guint prop_id, GValue
       break;
     case PROP_VITERBI_ONLY:
       g_value_set_boolean(value, p.viterbi_only);
+      break;
+    case PROP_MERGE_VISUAL_MIXTURES:
+      g_value_set_boolean(value, p.merge_visual_mixtures);
       break;
     case PROP_TEXT:
       g_value_set_string(value, p.has_text ? p.text.c_str() : nullptr);
@@ -583,6 +605,13 @@ static bool gst_chmm_convert_start(GstChmmConvert* self) {
   try {
     st->recognizer = std::make_unique<chmm::Recognizer>(bundle.recognition, st->bigram,
                                                         st->dictionary, opts.recognizer);
+    st->converter.reset();  // it may refer to the previous merged model
+    st->merged.reset();
+    if (s.merge_visual_mixtures) {
+      st->merged = std::make_unique<chmm::AvModel>(*system);
+      chmm::MergeAvMixtures(st->merged.get(), chmm::Feature::kVisual);
+      system = st->merged.get();
+    }
     st->converter = std::make_unique<chmm::StreamConverter>(*system, *st->recognizer, opts);
     st->labels.clear();
     if (s.has_text) st->labels = st->recognizer->LabelsFromText(s.text);

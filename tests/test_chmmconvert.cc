@@ -720,6 +720,36 @@ TEST_F(ChmmConvertTest, ViterbiOnlyRunsNoIteration) {
   EXPECT_EQ(static_cast<int64_t>(PullAll(h.get()).size()), NumFrames(Features(kBinBlue)));
 }
 
+// merge-visual-mixtures: the library's conversion with the system's visual GMMs merged.
+TEST_F(ChmmConvertTest, MergeVisualMixturesConvertsWithTheMergedModel) {
+  GstPtr<GstElement> el = Element();
+  gboolean merge = TRUE;
+  g_object_get(el.get(), "merge-visual-mixtures", &merge, nullptr);
+  EXPECT_FALSE(merge);
+  g_object_set(el.get(), "merge-visual-mixtures", TRUE, nullptr);
+  GstPtr<GstHarness> h = Harness(el.get());
+  const std::vector<float> f = Features(kBinBlue);
+  const int64_t n = NumFrames(f);
+  Push(h.get(), f);
+  ASSERT_TRUE(PushEvent(h.get(), gst_event_new_eos()));
+  const std::vector<OutFrame> out = PullAll(h.get());
+  ASSERT_EQ(static_cast<int64_t>(out.size()), n);
+  const chmm::Bundle bundle = chmm::LoadBundle(BundleDir());
+  const chmm::Recognizer recognizer(bundle.recognition,
+                                    chmm::PhoneBigram::Parse(bundle.phone_bigram, "bigram"),
+                                    chmm::Dictionary::Parse(bundle.dictionary, "dictionary"));
+  chmm::AvModel merged = bundle.System("ph-vi-chmm");
+  chmm::MergeAvMixtures(&merged, chmm::Feature::kVisual);
+  const Eigen::MatrixXf audio =
+      Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+          f.data(), n, kAudioDim);
+  const chmm::SegmentResult want =
+      chmm::ConvertUtterance(merged, recognizer, audio, chmm::StreamConverterOptions());
+  for (size_t t = 0; t < out.size(); t++) {
+    for (int i = 0; i < kVisualDim; i++) ASSERT_EQ(out[t].values[i], want.visual(t, i)) << t;
+  }
+}
+
 TEST_F(ChmmConvertTest, PostMessagesFalsePostsNone) {
   GstPtr<GstElement> el = Element();
   g_object_set(el.get(), "post-messages", FALSE, nullptr);

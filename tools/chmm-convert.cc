@@ -35,6 +35,7 @@ const char kUsage[] =
     "  --text \"WORDS\"         the known transcript: force-aligned instead of recognised\n"
     "  --grammar G            phone-loop (default) or grid-words\n"
     "  --rate R               100 (default) or 25 frames a second for --visual\n"
+    "  --merge-visual         convert with one Gaussian a visual state (see docs/results.md)\n"
     "  --max-iterations N     conversion EM iterations at most (default 10)\n"
     "  --tolerance X          relative change that ends the conversion (default 1e-3)\n"
     "  --max-segment S        seconds of speech converted at once at most (default 8)\n";
@@ -48,6 +49,7 @@ struct Args {
   std::string bundle, audio, visual, timings, phones_tsv, visemes_tsv, system = "ph-vi-chmm";
   std::string text;
   bool have_text = false;
+  bool merge_visual = false;
   int rate = 100;
   chmm::StreamConverterOptions conv;
 };
@@ -55,7 +57,8 @@ struct Args {
 int Run(const Args& a) {
   using namespace chmm;
   const Bundle bundle = LoadBundle(a.bundle);
-  const AvModel& system = bundle.System(a.system);
+  AvModel system = bundle.System(a.system);
+  if (a.merge_visual) MergeAvMixtures(&system, Feature::kVisual);
   const PhoneBigram bigram = bundle.phone_bigram.empty()
                                  ? PhoneBigram()
                                  : PhoneBigram::Parse(bundle.phone_bigram,
@@ -137,6 +140,10 @@ int main(int argc, char** argv) {
     if (arg == "-h" || arg == "--help") {
       std::fputs(kUsage, stdout);
       return 0;
+    }
+    if (arg == "--merge-visual") {
+      a.merge_visual = true;
+      continue;
     }
     if (i + 1 >= argc) return Usage(arg + " needs a value");
     const char* v = argv[++i];
