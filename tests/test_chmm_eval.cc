@@ -28,8 +28,8 @@ class ChmmEval : public ::testing::Test {
     const test::ToolRun r = test::RunTool(
         CHMM_TRAIN_EXE, "--data " + Quote(grid_) + " --list train.txt --limit 24 --val val.txt" +
                             " --val-limit 4 --max-components 2 --max-iterations 3 --per-sentence 2"
-                            " --out " + Quote(dir_ + "/bundle") + " --cache " +
-                            Quote(dir_ + "/cache"));
+                            " --out " +
+                            Quote(dir_ + "/bundle") + " --cache " + Quote(dir_ + "/cache"));
     trained_ = r.status == 0;
     if (!trained_) train_err_ = r.err;
   }
@@ -68,9 +68,9 @@ TEST_F(ChmmEval, JsonHasEveryFieldOfTheIssue) {
     const std::string sys = "\"" + std::string(n) + "\": \\{\"amse\"";
     EXPECT_TRUE(std::regex_search(js, std::regex(sys))) << n << "\n" << js;
   }
-  for (const char* key : {"\"systems\"", "\"oracle\"", "\"phone_error_rate\"",
-                                 "\"audio_seconds\"", "\"conversion_seconds\"", "\"frames\"",
-                                 "\"appearance\"", "\"variance_preserved\"", "\"psnr_db\""}) {
+  for (const char* key : {"\"systems\"", "\"oracle\"", "\"phone_error_rate\"", "\"audio_seconds\"",
+                          "\"conversion_seconds\"", "\"frames\"", "\"appearance\"",
+                          "\"variance_preserved\"", "\"psnr_db\""}) {
     EXPECT_NE(js.find(key), std::string::npos) << key;
   }
   const double per = Field(js, "\"phone_error_rate\"");
@@ -126,18 +126,24 @@ TEST_F(ChmmEval, BadInputGivesOneLineErrors) {
        "/nonexistent"},
       {CHMM_EVAL_EXE, "--data " + Quote(grid_) + " --list nosuch.txt --bundle " + b + " --json x",
        "nosuch.txt"},
-      {CHMM_EVAL_EXE, "--data " + Quote(grid_) + " --list test.txt --bundle " + b +
-                          " --json x --systems ph-xyz", "ph-xyz"},
+      {CHMM_EVAL_EXE,
+       "--data " + Quote(grid_) + " --list test.txt --bundle " + b + " --json x --systems ph-xyz",
+       "ph-xyz"},
       {CHMM_EVAL_EXE, "--data " + Quote(grid_) + " --list test.txt", "required"},
-      {CHMM_EVAL_EXE, "--data " + Quote(grid_) + " --list test.txt --bundle " + b +
-                          " --json x --grammar words", "--grammar"},
+      {CHMM_EVAL_EXE,
+       "--data " + Quote(grid_) + " --list test.txt --bundle " + b + " --json x --grammar words",
+       "--grammar"},
       {CHMM_CONVERT_EXE, "--bundle " + b + " --audio /nonexistent.wav --timings x", "nonexistent"},
-      {CHMM_CONVERT_EXE, "--bundle " + b + " --audio " + Quote(grid_ + "/video/bbaf2n.mkv") +
-                             " --timings x --text 'bin zebra'", "zebra"},
+      {CHMM_CONVERT_EXE,
+       "--bundle " + b + " --audio " + Quote(grid_ + "/video/bbaf2n.mkv") +
+           " --timings x --text 'bin zebra'",
+       "zebra"},
       {CHMM_CONVERT_EXE, "--bundle " + b + " --audio " + Quote(grid_ + "/video/bbaf2n.mkv"),
        "at least one output"},
-      {CHMM_CONVERT_EXE, "--bundle " + b + " --audio " + Quote(grid_ + "/video/bbaf2n.mkv") +
-                             " --timings x --system ph-nope", "ph-nope"},
+      {CHMM_CONVERT_EXE,
+       "--bundle " + b + " --audio " + Quote(grid_ + "/video/bbaf2n.mkv") +
+           " --timings x --system ph-nope",
+       "ph-nope"},
   };
   for (const Case& c : cases) {
     const test::ToolRun r = test::RunTool(c.exe, c.args);

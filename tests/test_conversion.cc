@@ -28,8 +28,8 @@ void SetMeans(AvModel* m, double audio_var, double visual_var) {
         Eigen::MatrixXd mean(1, dim), var(1, dim);
         for (int d = 0; d < dim; ++d) {
           mean(0, d) = std::sin(0.7 * k + 1.3 * d) * 5.0 + 0.1 * k;
-          const bool audio_dim = s.feature == Feature::kAudio ||
-                                 (s.feature == Feature::kJoint && d < m->audio_dim);
+          const bool audio_dim =
+              s.feature == Feature::kAudio || (s.feature == Feature::kJoint && d < m->audio_dim);
           var(0, d) = audio_dim ? audio_var : visual_var;
         }
         s.gmms[k] = DiagGmm(Eigen::VectorXd::Ones(1), mean, var);
@@ -119,6 +119,78 @@ TEST(Conversion, ObjectiveNeverFalls) {
           << spec.name << " iteration " << i;
     }
     EXPECT_TRUE(r.visual.allFinite()) << spec.name;
+  }
+}
+
+// The joint HMM of `ms` (same states, same transitions): one Gaussian a state whose mean and
+// variance are the audio stream's and the visual stream's side by side.
+AvModel JointOf(const AvModel& ms) {
+  AvModel j = AvModel::CreateSystem(FindSystem("ph-hmm"), kN, ms.audio_dim, ms.visual_dim);
+  j.chains[0].stay = ms.chains[0].stay.col(0);
+  const auto& a = ms.chains[0].streams[0].gmms;
+  const auto& v = ms.chains[0].streams[1].gmms;
+  for (size_t k = 0; k < a.size(); ++k) {
+    Eigen::MatrixXd mean(1, ms.audio_dim + ms.visual_dim), var(1, ms.audio_dim + ms.visual_dim);
+    mean << a[k].means(), v[k].means();
+    var << a[k].variances(), v[k].variances();
+    j.chains[0].streams[0].gmms[k] = DiagGmm(Eigen::VectorXd::Ones(1), mean, var);
+  }
+  return j;
+}
+
+// Where the audio and the visual states are one (a single chain, or coupled chains that cannot
+// drift apart) and each state has one diagonal Gaussian, the joint density is the product of the
+// streams': HMMI on the joint HMM and the EM conversion of the MSHMM, or of a locked CHMM, are the
+// same iteration and must agree at every step, on ambiguous audio where the posteriors spread.
+TEST(Conversion, HmmiAndTheStreamModelsAgreeWhereTheStatesAreLocked) {
+  std::mt19937 rng(5);
+  std::normal_distribution<double> z(0.0, 1.0);
+  AvModel ms = AvModel::CreateSystem(FindSystem("ph-mshmm"), kN, 2, 3);
+  SetMeans(&ms, 0.8, 0.6);
+  for (Eigen::Index k = 0; k < ms.chains[0].stay.rows(); ++k)
+    ms.chains[0].stay(k, 0) = 0.3 + 0.1 * static_cast<double>(k % 5);
+  const AvModel joint = JointOf(ms);
+  std::vector<int> path;
+  AvUtterance u = Unambiguous(ms, &path);
+  for (Eigen::Index t = 0; t < u.audio.rows(); ++t) {
+    for (Eigen::Index d = 0; d < u.audio.cols(); ++d) u.audio(t, d) += static_cast<float>(z(rng));
+  }
+  ConversionOptions opts;
+  opts.max_iterations = 6;
+  opts.tolerance = 0.0;
+  const Eigen::MatrixXf init = Eigen::MatrixXf::Constant(u.NumFrames(), 3, 0.5f);
+  const ConversionResult a = ConvertEm(joint, u, init, opts);
+  const ConversionResult b = ConvertEm(ms, u, init, opts);
+  ASSERT_EQ(a.objective.size(), b.objective.size());
+  for (size_t i = 0; i < a.objective.size(); ++i) {
+    EXPECT_NEAR(a.objective[i], b.objective[i], 1e-5 * std::fabs(a.objective[i])) << i;
+  }
+  EXPECT_LT((a.visual - b.visual).cwiseAbs().maxCoeff(), 1e-4);
+  EXPECT_LT((a.viseme_posteriors - b.viseme_posteriors).cwiseAbs().maxCoeff(), 1e-4);
+
+  // A CHMM whose chains cannot drift apart: every state lasts one frame (P(stay) = 0 wherever the
+  // model is free to choose), so both chains advance together, as the joint HMM with P(stay) = 0.
+  AvModel ch = AvModel::CreateSystem(FindSystem("ph-chmm"), kN, 2, 3);
+  SetMeans(&ch, 0.8, 0.6);
+  for (ChainParams& c : ch.chains) c.stay.setZero();
+  ch.chains[0].stay.col(0).setOnes();  // Eq. 19: audio one ahead waits (fixed entries)
+  ch.chains[1].stay.col(2).setOnes();
+  ASSERT_EQ(ch.Problem(), "");
+  AvModel locked_ms = AvModel::CreateSystem(FindSystem("ph-mshmm"), kN, 2, 3);
+  locked_ms.chains[0].stay.setZero();
+  for (size_t k = 0; k < ch.chains[0].streams[0].gmms.size(); ++k) {
+    locked_ms.chains[0].streams[0].gmms[k] = ch.chains[0].streams[0].gmms[k];
+    locked_ms.chains[0].streams[1].gmms[k] = ch.chains[1].streams[0].gmms[k];
+  }
+  AvUtterance one = u;
+  one.audio = u.audio.topRows(3 * kN);  // one frame a position
+  const Eigen::MatrixXf init1 = init.topRows(3 * kN);
+  const ConversionResult c = ConvertEm(ch, one, init1, opts);
+  const ConversionResult h = ConvertEm(JointOf(locked_ms), one, init1, opts);
+  EXPECT_LT((c.visual - h.visual).cwiseAbs().maxCoeff(), 1e-4);
+  ASSERT_EQ(c.objective.size(), h.objective.size());
+  for (size_t i = 0; i < c.objective.size(); ++i) {
+    EXPECT_NEAR(c.objective[i], h.objective[i], 1e-5 * std::fabs(h.objective[i])) << i;
   }
 }
 

@@ -112,8 +112,7 @@ TEST(PhoneBigram, CountsRoundTripAndRefusals) {
   EXPECT_THROW(PhoneBigram::Parse("", "t"), std::runtime_error);
   EXPECT_THROW(PhoneBigram::Parse("chmm-phone-bigram 1\nB IH 1\n", "t"), std::runtime_error);
   EXPECT_THROW(PhoneBigram::Parse("chmm-phone-bigram 1\nB XX 1\nend\n", "t"), std::runtime_error);
-  EXPECT_THROW(PhoneBigram::Parse("chmm-phone-bigram 1\nB IH nan\nend\n", "t"),
-               std::runtime_error);
+  EXPECT_THROW(PhoneBigram::Parse("chmm-phone-bigram 1\nB IH nan\nend\n", "t"), std::runtime_error);
   EXPECT_THROW(PhoneBigram::Parse("chmm-phone-bigram 2\nend\n", "t"), std::runtime_error);
 }
 
@@ -154,12 +153,12 @@ TEST(Recognizer, BigramDecidesBetweenLookalikes) {
   // Two phonemes with the same audio means: only the bigram can tell them apart.
   AvModel rm = RecognitionModel();
   const int b = PhonemeIndex("B"), p = PhonemeIndex("P");
-  for (int s = 0; s < kS; ++s) rm.chains[0].streams[0].gmms[p * kS + s] =
-                                   rm.chains[0].streams[0].gmms[b * kS + s];
+  for (int s = 0; s < kS; ++s)
+    rm.chains[0].streams[0].gmms[p * kS + s] = rm.chains[0].streams[0].gmms[b * kS + s];
   PhoneBigram lm;
   for (int i = 0; i < 20; ++i) lm.Add(Ids({"SIL", "P", "L", "IY", "Z", "SIL"}));
-  const Eigen::MatrixXf audio = Audio(Ids({"SIL", "B", "L", "IY", "Z", "SIL"}), {4, 3, 3, 3, 3, 4},
-                                      nullptr);
+  const Eigen::MatrixXf audio =
+      Audio(Ids({"SIL", "B", "L", "IY", "Z", "SIL"}), {4, 3, 3, 3, 3, 4}, nullptr);
   const Recognition r = Recognizer(rm, lm, Dictionary()).Recognize(audio);
   ASSERT_TRUE(r.ok);
   EXPECT_EQ(r.Labels(), Ids({"SIL", "P", "L", "IY", "Z", "SIL"}));
@@ -172,8 +171,8 @@ TEST(Recognizer, GridGrammarAndForcedAlignment) {
   o.grammar = RecognizerOptions::Grammar::kGridWords;
   const Recognizer grid(rm, PhoneBigram(), dict, o);
   // "bin blue at a two now" without pauses between words.
-  const auto phones = Ids({"SIL", "B", "IH", "N", "B", "L", "UW", "AE", "T", "EY", "T", "UW", "N",
-                           "AW", "SIL"});
+  const auto phones =
+      Ids({"SIL", "B", "IH", "N", "B", "L", "UW", "AE", "T", "EY", "T", "UW", "N", "AW", "SIL"});
   std::vector<int> hold(phones.size(), 2);
   std::vector<int> starts;
   const Eigen::MatrixXf audio = Audio(phones, hold, &starts);
@@ -183,8 +182,8 @@ TEST(Recognizer, GridGrammarAndForcedAlignment) {
 
   const Recognizer plain(rm, PhoneBigram(), dict);
   const auto labels = plain.LabelsFromText("Bin blue at A two now.");
-  EXPECT_EQ(labels, Ids({"SIL", "B", "IH", "N", "SIL", "B", "L", "UW", "SIL", "AE", "T", "SIL",
-                         "AH", "SIL", "T", "UW", "SIL", "N", "AW", "SIL"}));
+  EXPECT_EQ(labels, Ids({"SIL", "B",   "IH", "N",   "SIL", "B",  "L",   "UW", "SIL", "AE",
+                         "T",   "SIL", "AH", "SIL", "T",   "UW", "SIL", "N",  "AW",  "SIL"}));
   EXPECT_THROW(plain.LabelsFromText("bin zebra"), std::runtime_error);
   EXPECT_THROW(plain.LabelsFromText(" . "), std::runtime_error);
   // Forced alignment skips the pauses the speaker did not make and finds the boundaries.
@@ -207,8 +206,8 @@ TEST(Recognizer, GridGrammarAndForcedAlignment) {
 }
 
 TEST(Timings, JsonAndTsv) {
-  const std::vector<TimedUnit> phones = {{SilPhoneme(), 0, 10}, {PhonemeIndex("B"), 10, 14},
-                                         {PhonemeIndex("P"), 14, 20}};
+  const std::vector<TimedUnit> phones = {
+      {SilPhoneme(), 0, 10}, {PhonemeIndex("B"), 10, 14}, {PhonemeIndex("P"), 14, 20}};
   const std::vector<TimedUnit> vis = VisemesOfPhones(phones);
   ASSERT_EQ(vis.size(), 2u);  // B and P share the bilabial viseme
   EXPECT_EQ(vis[1].start, 10);
@@ -217,7 +216,8 @@ TEST(Timings, JsonAndTsv) {
   const std::string j = TimingsJson(phones, vis);
   EXPECT_NE(j.find("{\"label\": \"B\", \"start\": 0.10, \"end\": 0.14}"), std::string::npos) << j;
   EXPECT_NE(j.find("\"visemes\": [{\"label\": \"" + Visemes()[VisemeOf(SilPhoneme())]),
-            std::string::npos) << j;
+            std::string::npos)
+      << j;
   EXPECT_EQ(RunsOf({1, 1, 2, 2, 2, 1}).size(), 3u);
 }
 
@@ -314,7 +314,8 @@ TEST(StreamConverter, TinyInputAndViterbiBaseline) {
   const AvModel sys = System("ph-chmm");
   StreamConverterOptions o;
   // One frame: padded for the recogniser, one frame out.
-  const SegmentResult one = ConvertUtterance(sys, rec, Audio(Ids({"SIL"}), {1}, nullptr).topRows(1), o);
+  const SegmentResult one =
+      ConvertUtterance(sys, rec, Audio(Ids({"SIL"}), {1}, nullptr).topRows(1), o);
   EXPECT_EQ(one.visual.rows(), 1);
   // The single-state baseline is the mixture centres of the visual states on the path (an FHMM:
   // the visual chain follows the audio chain's path).

@@ -59,10 +59,10 @@ int Run(const Args& a) {
   const Bundle bundle = LoadBundle(a.bundle);
   AvModel system = bundle.System(a.system);
   if (a.merge_visual) MergeAvMixtures(&system, Feature::kVisual);
-  const PhoneBigram bigram = bundle.phone_bigram.empty()
-                                 ? PhoneBigram()
-                                 : PhoneBigram::Parse(bundle.phone_bigram,
-                                                      a.bundle + "/phone-bigram.txt");
+  const PhoneBigram bigram =
+      bundle.phone_bigram.empty()
+          ? PhoneBigram()
+          : PhoneBigram::Parse(bundle.phone_bigram, a.bundle + "/phone-bigram.txt");
   const Dictionary dict = Dictionary::Parse(bundle.dictionary, a.bundle + "/dictionary.txt");
   const Recognizer recognizer(bundle.recognition, bigram, dict, a.conv.recognizer);
 
@@ -93,8 +93,10 @@ int Run(const Args& a) {
   double objective = 0.0;
   for (const SegmentResult& s : segs) {
     visual.middleRows(s.start, s.visual.rows()) = s.visual;
-    for (TimedUnit u : s.phones) phones.push_back({u.unit, u.start + int(s.start), u.end + int(s.start)});
-    for (TimedUnit u : s.visemes) visemes.push_back({u.unit, u.start + int(s.start), u.end + int(s.start)});
+    for (TimedUnit u : s.phones)
+      phones.push_back({u.unit, u.start + int(s.start), u.end + int(s.start)});
+    for (TimedUnit u : s.visemes)
+      visemes.push_back({u.unit, u.start + int(s.start), u.end + int(s.start)});
     objective += s.log_likelihood * static_cast<double>(s.visual.rows());
   }
   visemes = MergeRuns(visemes);
@@ -157,20 +159,30 @@ int main(int argc, char** argv) {
       };
       auto need_double = [&](double lo, double hi, double* out) {
         if (!chmm::tools::ParseDouble(v, lo, hi, out)) {
-          throw std::invalid_argument(arg + " wants a number from " + std::to_string(lo) +
-                                      " to " + std::to_string(hi) + ", not '" + v + "'");
+          throw std::invalid_argument(arg + " wants a number from " + std::to_string(lo) + " to " +
+                                      std::to_string(hi) + ", not '" + v + "'");
         }
       };
-      if (arg == "--bundle") a.bundle = v;
-      else if (arg == "--audio") a.audio = v;
-      else if (arg == "--visual") a.visual = v;
-      else if (arg == "--timings") a.timings = v;
-      else if (arg == "--phones-tsv") a.phones_tsv = v;
-      else if (arg == "--visemes-tsv") a.visemes_tsv = v;
-      else if (arg == "--system") a.system = v;
-      else if (arg == "--text") a.text = v, a.have_text = true;
-      else if (arg == "--max-iterations") need_int(0, 1000, &a.conv.conversion.max_iterations);
-      else if (arg == "--tolerance") need_double(0.0, 1.0, &a.conv.conversion.tolerance);
+      if (arg == "--bundle")
+        a.bundle = v;
+      else if (arg == "--audio")
+        a.audio = v;
+      else if (arg == "--visual")
+        a.visual = v;
+      else if (arg == "--timings")
+        a.timings = v;
+      else if (arg == "--phones-tsv")
+        a.phones_tsv = v;
+      else if (arg == "--visemes-tsv")
+        a.visemes_tsv = v;
+      else if (arg == "--system")
+        a.system = v;
+      else if (arg == "--text")
+        a.text = v, a.have_text = true;
+      else if (arg == "--max-iterations")
+        need_int(0, 1000, &a.conv.conversion.max_iterations);
+      else if (arg == "--tolerance")
+        need_double(0.0, 1.0, &a.conv.conversion.tolerance);
       else if (arg == "--rate") {
         need_int(25, 100, &a.rate);
         if (a.rate != 25 && a.rate != 100) return Usage("--rate is 25 or 100");
@@ -180,9 +192,12 @@ int main(int argc, char** argv) {
       } else if (arg == "--grammar") {
         const std::string g = v;
         using G = chmm::RecognizerOptions::Grammar;
-        if (g == "phone-loop") a.conv.recognizer.grammar = G::kPhoneLoop;
-        else if (g == "grid-words") a.conv.recognizer.grammar = G::kGridWords;
-        else return Usage("--grammar is phone-loop or grid-words, not '" + g + "'");
+        if (g == "phone-loop")
+          a.conv.recognizer.grammar = G::kPhoneLoop;
+        else if (g == "grid-words")
+          a.conv.recognizer.grammar = G::kGridWords;
+        else
+          return Usage("--grammar is phone-loop or grid-words, not '" + g + "'");
       } else {
         return Usage("unknown option " + arg);
       }

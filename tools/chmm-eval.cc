@@ -139,18 +139,20 @@ int Run(const Args& a) {
   }
   if (chmm_system == nullptr) chmm_system = systems.back();
 
-  const PhoneBigram bigram = bundle.phone_bigram.empty()
-                                 ? PhoneBigram()
-                                 : PhoneBigram::Parse(bundle.phone_bigram,
-                                                      a.bundle + "/phone-bigram.txt");
+  const PhoneBigram bigram =
+      bundle.phone_bigram.empty()
+          ? PhoneBigram()
+          : PhoneBigram::Parse(bundle.phone_bigram, a.bundle + "/phone-bigram.txt");
   const Dictionary dict = Dictionary::Parse(bundle.dictionary, a.bundle + "/dictionary.txt");
   const Recognizer recognizer(bundle.recognition, bigram, dict, a.conv.recognizer);
   StateMeans oracle_means;
   if (!bundle.state_means.empty()) {
     oracle_means = StateMeans::Parse(bundle.state_means, a.bundle + "/state-means.bin");
   } else {
-    std::fprintf(stderr, "chmm-eval: %s has no state-means.bin (made before chmm-train wrote "
-                         "it): no oracle\n", a.bundle.c_str());
+    std::fprintf(stderr,
+                 "chmm-eval: %s has no state-means.bin (made before chmm-train wrote "
+                 "it): no oracle\n",
+                 a.bundle.c_str());
   }
   const bool from_words = !corpus.HasPhoneAlignments();
 
@@ -208,8 +210,8 @@ int Run(const Args& a) {
           Recognition truth;
           truth.ok = true;
           for (size_t k = 0; k < ref.phonemes.size(); ++k) {
-            truth.phones.push_back({ref.phonemes[k], ref.phoneme_starts[k],
-                                    ref.phoneme_starts[k + 1]});
+            truth.phones.push_back(
+                {ref.phonemes[k], ref.phoneme_starts[k], ref.phoneme_starts[k + 1]});
           }
           r.reference_phones =
               AtVideoRate(ConvertRecognized(*chmm_system, fe.mfcc, truth, a.conv).visual, video);
@@ -255,9 +257,11 @@ int Run(const Args& a) {
   }
 
   std::ostringstream js;
-  js << "{\n  \"attribution\": \"" << "GRID corpus, Cooke et al. 2006, CC BY 4.0" << "\",\n";
-  js << "  \"data\": \"" << corpus.dir() << "\", \"list\": \"" << a.list << "\", \"sentences\": "
-     << ids.size() << ",\n";
+  js << "{\n  \"attribution\": \""
+     << "GRID corpus, Cooke et al. 2006, CC BY 4.0"
+     << "\",\n";
+  js << "  \"data\": \"" << corpus.dir() << "\", \"list\": \"" << a.list
+     << "\", \"sentences\": " << ids.size() << ",\n";
   js << "  \"frame_rate\": 25,\n  \"systems\": {";
   bool first = true;
   for (const AvModel* m : systems) {
@@ -266,9 +270,9 @@ int Run(const Args& a) {
     for (const SentenceResult& r : results) iters += r.iterations.at(m->name);
     std::string s = ScoresJson(raw[m->name]);
     s.pop_back();
-    js << (first ? "" : ",") << "\n    \"" << m->name << "\": " << s << ", \"amse_smoothed\": "
-       << Num(sm.amse) << ", \"acc_smoothed\": " << Num(sm.acc) << ", \"mean_iterations\": "
-       << Num(iters / results.size()) << "}";
+    js << (first ? "" : ",") << "\n    \"" << m->name << "\": " << s
+       << ", \"amse_smoothed\": " << Num(sm.amse) << ", \"acc_smoothed\": " << Num(sm.acc)
+       << ", \"mean_iterations\": " << Num(iters / results.size()) << "}";
     first = false;
   }
   js << "\n  },\n";
@@ -280,14 +284,14 @@ int Run(const Args& a) {
        << "\", \"scores\": " << ScoresJson(reference) << "},\n";
   }
   js << "  \"phone_error_rate\": " << Num(errors.Rate()) << ",\n";
-  js << "  \"phone_errors\": {\"reference\": " << errors.reference << ", \"substitutions\": "
-     << errors.substitutions << ", \"deletions\": " << errors.deletions << ", \"insertions\": "
-     << errors.insertions << "},\n";
+  js << "  \"phone_errors\": {\"reference\": " << errors.reference
+     << ", \"substitutions\": " << errors.substitutions << ", \"deletions\": " << errors.deletions
+     << ", \"insertions\": " << errors.insertions << "},\n";
   js << "  \"visual_mixtures\": \"" << (a.merge_visual ? "merged" : "trained") << "\",\n";
   js << "  \"weighting\": \""
      << (a.conv.conversion.weighting == ComponentWeighting::kPosterior ? "posterior"
          : a.conv.conversion.weighting == ComponentWeighting::kPrinted ? "printed"
-                                                                        : "prior")
+                                                                       : "prior")
      << "\",\n";
   js << "  \"grammar\": \""
      << (a.conv.recognizer.grammar == RecognizerOptions::Grammar::kGridWords ? "grid-words"
@@ -324,19 +328,19 @@ int Run(const Args& a) {
        << ", \"crops\": " << count << "},\n";
   }
   js << "  \"elapsed_seconds\": "
-     << Num(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()) << "\n}\n";
+     << Num(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count())
+     << "\n}\n";
   WriteFileAtomic(a.json, js.str());
 
   auto first3 = [](const ScoreAccumulator& acc) {
     return (acc.Correlation(0) + acc.Correlation(1) + acc.Correlation(2)) / 3.0;
   };
-  std::printf("%-14s %8s %8s %10s %10s %10s\n", "system", "AMSE", "ACC", "ACC(3-avg)",
-              "ACC(1-3)", "r(coef 1)");
+  std::printf("%-14s %8s %8s %10s %10s %10s\n", "system", "AMSE", "ACC", "ACC(3-avg)", "ACC(1-3)",
+              "r(coef 1)");
   for (const AvModel* m : systems) {
     const Scores s = raw[m->name].Result();
     std::printf("%-14s %8.3f %8.4f %10.4f %10.4f %10.4f\n", m->name.c_str(), s.amse, s.acc,
-                smoothed[m->name].Result().acc, first3(raw[m->name]),
-                raw[m->name].Correlation(0));
+                smoothed[m->name].Result().acc, first3(raw[m->name]), raw[m->name].Correlation(0));
   }
   auto line = [&](const char* name, const ScoreAccumulator& acc) {
     const Scores s = acc.Result();
@@ -348,10 +352,11 @@ int Run(const Args& a) {
   line("oracle", oracle);
   line("viterbi", viterbi);
   line("ref-phones", reference);
-  std::printf("phone error rate %.2f%% (%d phonemes); %s: %.2f s CPU for %.1f s of audio "
-              "(%.1f x real time); %ld frames\n",
-              100.0 * errors.Rate(), errors.reference, chmm_system->name.c_str(), cpu_seconds,
-              audio_seconds, audio_seconds / std::max(1e-9, cpu_seconds), frames);
+  std::printf(
+      "phone error rate %.2f%% (%d phonemes); %s: %.2f s CPU for %.1f s of audio "
+      "(%.1f x real time); %ld frames\n",
+      100.0 * errors.Rate(), errors.reference, chmm_system->name.c_str(), cpu_seconds,
+      audio_seconds, audio_seconds / std::max(1e-9, cpu_seconds), frames);
 
   if (!a.plots.empty()) {
     std::filesystem::create_directories(a.plots);
@@ -386,7 +391,8 @@ int Run(const Args& a) {
     all.x_label = "video frame (25 Hz)";
     all.y_label = "coefficient 1";
     plot::Series actual{"actual", {}, {}, true};
-    for (Eigen::Index t = 0; t < results[0].actual.rows(); ++t) actual.y.push_back(results[0].actual(t, 0));
+    for (Eigen::Index t = 0; t < results[0].actual.rows(); ++t)
+      actual.y.push_back(results[0].actual(t, 0));
     for (const AvModel* m : systems) {
       plot::Series s{m->name, {}, {}, false};
       const Eigen::MatrixXf& p = results[0].predicted.at(m->name);
@@ -431,31 +437,49 @@ int main(int argc, char** argv) {
       }
     };
     try {
-      if (arg == "--data") a.data = v;
-      else if (arg == "--list") a.list = v;
-      else if (arg == "--bundle") a.bundle = v;
-      else if (arg == "--json") a.json = v;
-      else if (arg == "--plots") a.plots = v;
-      else if (arg == "--cache") a.cache = v;
-      else if (arg == "--limit") need_int(1, 1 << 30, &a.limit);
-      else if (arg == "--threads") need_int(1, 256, &a.threads);
-      else if (arg == "--max-iterations") need_int(0, 1000, &a.conv.conversion.max_iterations);
-      else if (arg == "--tolerance") need_double(0.0, 1.0, &a.conv.conversion.tolerance);
-      else if (arg == "--lm-scale") need_double(0.0, 1000.0, &a.conv.recognizer.lm_scale);
+      if (arg == "--data")
+        a.data = v;
+      else if (arg == "--list")
+        a.list = v;
+      else if (arg == "--bundle")
+        a.bundle = v;
+      else if (arg == "--json")
+        a.json = v;
+      else if (arg == "--plots")
+        a.plots = v;
+      else if (arg == "--cache")
+        a.cache = v;
+      else if (arg == "--limit")
+        need_int(1, 1 << 30, &a.limit);
+      else if (arg == "--threads")
+        need_int(1, 256, &a.threads);
+      else if (arg == "--max-iterations")
+        need_int(0, 1000, &a.conv.conversion.max_iterations);
+      else if (arg == "--tolerance")
+        need_double(0.0, 1.0, &a.conv.conversion.tolerance);
+      else if (arg == "--lm-scale")
+        need_double(0.0, 1000.0, &a.conv.recognizer.lm_scale);
       else if (arg == "--insertion-penalty") {
         need_double(-1000.0, 1000.0, &a.conv.recognizer.insertion_penalty);
       } else if (arg == "--weighting") {
         const std::string g = v;
         using W = chmm::ComponentWeighting;
-        if (g == "posterior") a.conv.conversion.weighting = W::kPosterior;
-        else if (g == "printed") a.conv.conversion.weighting = W::kPrinted;
-        else if (g == "prior") a.conv.conversion.weighting = W::kPrior;
-        else return Usage("--weighting is posterior, printed or prior, not '" + g + "'");
+        if (g == "posterior")
+          a.conv.conversion.weighting = W::kPosterior;
+        else if (g == "printed")
+          a.conv.conversion.weighting = W::kPrinted;
+        else if (g == "prior")
+          a.conv.conversion.weighting = W::kPrior;
+        else
+          return Usage("--weighting is posterior, printed or prior, not '" + g + "'");
       } else if (arg == "--grammar") {
         const std::string g = v;
-        if (g == "phone-loop") a.conv.recognizer.grammar = chmm::RecognizerOptions::Grammar::kPhoneLoop;
-        else if (g == "grid-words") a.conv.recognizer.grammar = chmm::RecognizerOptions::Grammar::kGridWords;
-        else return Usage("--grammar is phone-loop or grid-words, not '" + g + "'");
+        if (g == "phone-loop")
+          a.conv.recognizer.grammar = chmm::RecognizerOptions::Grammar::kPhoneLoop;
+        else if (g == "grid-words")
+          a.conv.recognizer.grammar = chmm::RecognizerOptions::Grammar::kGridWords;
+        else
+          return Usage("--grammar is phone-loop or grid-words, not '" + g + "'");
       } else if (arg == "--systems") {
         std::stringstream ss(v);
         std::string name;

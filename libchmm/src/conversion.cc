@@ -145,11 +145,10 @@ ConversionResult ConvertEm(const AvModel& model, const AvUtterance& utt,
   if (!why.empty()) throw std::invalid_argument("ConvertEm: " + why);
   const VisualStream vs = FindVisualStream(model);
   if (initial.cols() != model.visual_dim || initial.rows() != utt.audio.rows()) {
-    throw std::invalid_argument(utt.id + ": initial visual parameters are " +
-                                std::to_string(initial.rows()) + " x " +
-                                std::to_string(initial.cols()) + ", want " +
-                                std::to_string(utt.audio.rows()) + " x " +
-                                std::to_string(model.visual_dim));
+    throw std::invalid_argument(
+        utt.id + ": initial visual parameters are " + std::to_string(initial.rows()) + " x " +
+        std::to_string(initial.cols()) + ", want " + std::to_string(utt.audio.rows()) + " x " +
+        std::to_string(model.visual_dim));
   }
   AvUtterance u;
   u.id = utt.id;

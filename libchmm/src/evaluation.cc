@@ -30,8 +30,8 @@ StateMeans StateMeans::Estimate(const std::vector<AvUtterance>& utts, int states
     }
     if (u.visual.cols() != dim) throw std::invalid_argument(u.id + ": visual dimension differs");
     for (size_t k = 0; k < u.phonemes.size(); ++k) {
-      const int a = u.phoneme_starts[k], b = std::min<int>(u.phoneme_starts[k + 1],
-                                                           static_cast<int>(u.visual.rows()));
+      const int a = u.phoneme_starts[k],
+                b = std::min<int>(u.phoneme_starts[k + 1], static_cast<int>(u.visual.rows()));
       for (int t = a; t < b; ++t) {
         const int row = u.phonemes[k] * states + StateOfFrame(t, a, b, states);
         const Eigen::RowVectorXd v = u.visual.row(t).cast<double>();
@@ -43,8 +43,9 @@ StateMeans StateMeans::Estimate(const std::vector<AvUtterance>& utts, int states
     }
   }
   if (dim < 0 || frames == 0) {
-    throw std::invalid_argument("StateMeans: no utterance with visual features and a phone "
-                                "alignment");
+    throw std::invalid_argument(
+        "StateMeans: no utterance with visual features and a phone "
+        "alignment");
   }
   StateMeans m;
   m.states_ = states;

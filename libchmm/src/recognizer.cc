@@ -92,32 +92,32 @@ std::string PhoneBigram::ToText() const {
 PhoneBigram PhoneBigram::Parse(const std::string& text, const std::string& name) {
   PhoneBigram b;
   bool header = false, ended = false;
-  internal::ForEachLine(text, [&](int line_no, const std::string&,
-                                  const std::vector<std::string>& f) {
-    const std::string where = name + ":" + std::to_string(line_no) + ": ";
-    if (f.empty()) return;
-    if (ended) throw std::runtime_error(where + "text after the end line");
-    if (!header) {
-      if (f.size() != 2 || f[0] != "chmm-phone-bigram" || f[1] != "1") {
-        throw std::runtime_error(where + "not a chmm phone bigram (version 1)");
-      }
-      header = true;
-      return;
-    }
-    if (f.size() == 1 && f[0] == "end") {
-      ended = true;
-      return;
-    }
-    if (f.size() != 3) throw std::runtime_error(where + "want 'PREV NEXT COUNT'");
-    const PhonemeId a = PhonemeIndex(f[0]), c = PhonemeIndex(f[1]);
-    if (a < 0 || c < 0) throw std::runtime_error(where + "unknown phoneme");
-    char* endp = nullptr;
-    const double v = std::strtod(f[2].c_str(), &endp);
-    if (endp == f[2].c_str() || *endp != '\0' || !std::isfinite(v) || v < 0.0) {
-      throw std::runtime_error(where + "bad count '" + f[2] + "'");
-    }
-    b.counts_(a, c) = v;
-  });
+  internal::ForEachLine(
+      text, [&](int line_no, const std::string&, const std::vector<std::string>& f) {
+        const std::string where = name + ":" + std::to_string(line_no) + ": ";
+        if (f.empty()) return;
+        if (ended) throw std::runtime_error(where + "text after the end line");
+        if (!header) {
+          if (f.size() != 2 || f[0] != "chmm-phone-bigram" || f[1] != "1") {
+            throw std::runtime_error(where + "not a chmm phone bigram (version 1)");
+          }
+          header = true;
+          return;
+        }
+        if (f.size() == 1 && f[0] == "end") {
+          ended = true;
+          return;
+        }
+        if (f.size() != 3) throw std::runtime_error(where + "want 'PREV NEXT COUNT'");
+        const PhonemeId a = PhonemeIndex(f[0]), c = PhonemeIndex(f[1]);
+        if (a < 0 || c < 0) throw std::runtime_error(where + "unknown phoneme");
+        char* endp = nullptr;
+        const double v = std::strtod(f[2].c_str(), &endp);
+        if (endp == f[2].c_str() || *endp != '\0' || !std::isfinite(v) || v < 0.0) {
+          throw std::runtime_error(where + "bad count '" + f[2] + "'");
+        }
+        b.counts_(a, c) = v;
+      });
   if (!header) throw std::runtime_error(name + ": empty phone bigram");
   if (!ended) throw std::runtime_error(name + ": truncated (no end line)");
   return b;
@@ -182,11 +182,11 @@ Recognizer::Recognizer(const AvModel& model, const PhoneBigram& bigram,
 
 Eigen::MatrixXd Recognizer::StateLogLikelihoods(const Eigen::MatrixXf& audio) const {
   if (audio.cols() != model_.audio_dim) {
-    throw std::invalid_argument("recogniser: audio features have " +
-                                std::to_string(audio.cols()) + " dimensions, the model " +
-                                std::to_string(model_.audio_dim));
+    throw std::invalid_argument("recogniser: audio features have " + std::to_string(audio.cols()) +
+                                " dimensions, the model " + std::to_string(model_.audio_dim));
   }
-  if (!audio.allFinite()) throw std::invalid_argument("recogniser: NaN or Inf in the audio features");
+  if (!audio.allFinite())
+    throw std::invalid_argument("recogniser: NaN or Inf in the audio features");
   const std::vector<DiagGmm>& gmms = model_.chains[0].streams[0].gmms;
   Eigen::MatrixXd ll(audio.rows(), static_cast<Eigen::Index>(gmms.size()));
   for (size_t c = 0; c < gmms.size(); ++c) {
@@ -422,8 +422,10 @@ std::vector<PhonemeId> Recognizer::LabelsFromText(const std::string& text) const
 ErrorCounts PhoneErrors(const std::vector<PhonemeId>& reference,
                         const std::vector<PhonemeId>& hypothesis) {
   std::vector<PhonemeId> r, h;
-  for (PhonemeId p : reference) if (p != SilPhoneme()) r.push_back(p);
-  for (PhonemeId p : hypothesis) if (p != SilPhoneme()) h.push_back(p);
+  for (PhonemeId p : reference)
+    if (p != SilPhoneme()) r.push_back(p);
+  for (PhonemeId p : hypothesis)
+    if (p != SilPhoneme()) h.push_back(p);
   const size_t R = r.size(), H = h.size();
   // d[i][j]: cost of r[0..i) against h[0..j); op: 0 match/sub, 1 deletion, 2 insertion.
   std::vector<std::vector<int>> d(R + 1, std::vector<int>(H + 1));

@@ -8,9 +8,7 @@
 
 namespace chmm {
 
-namespace {
-
-}  // namespace
+namespace {}  // namespace
 
 SegmentResult ConvertRecognized(const AvModel& system, const Eigen::MatrixXf& audio,
                                 const Recognition& rec, const StreamConverterOptions& opts) {
@@ -116,7 +114,8 @@ StreamConverter::StreamConverter(const AvModel& system, const Recognizer& recogn
     throw std::invalid_argument(system.name + ": an audio-only model has no visual parameters");
   }
   if (system.audio_dim != recognizer.model().audio_dim) {
-    throw std::invalid_argument(system.name + " and the recognition model disagree on the audio "
+    throw std::invalid_argument(system.name +
+                                " and the recognition model disagree on the audio "
                                 "dimension");
   }
   buffer_.resize(opts.max_segment, system.audio_dim);

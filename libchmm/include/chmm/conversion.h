@@ -49,9 +49,9 @@ struct ConversionOptions {
 };
 
 struct ConversionResult {
-  Eigen::MatrixXf visual;          // T x visual_dim: the last estimate
-  std::vector<double> objective;   // per frame, of O^v(0), O^v(1), ... (iterations + 1 values)
-  std::vector<double> change;      // RMS change of each iteration
+  Eigen::MatrixXf visual;         // T x visual_dim: the last estimate
+  std::vector<double> objective;  // per frame, of O^v(0), O^v(1), ... (iterations + 1 values)
+  std::vector<double> change;     // RMS change of each iteration
   int iterations = 0;
   bool converged = false;
   // T x NumVisemes(): the visual chain's state occupation under the last estimate, summed per

@@ -65,11 +65,11 @@ struct RecognizerOptions {
 };
 
 struct Recognition {
-  bool ok = false;                  // false: no path (too few frames for any network path)
-  std::vector<TimedUnit> phones;    // the best path's phonemes, in order, covering all frames
-  std::vector<int> states;          // per frame: state within its phoneme (0..S-1)
-  double log_likelihood = 0.0;      // acoustic log-likelihood of the best path
-  double score = 0.0;               // with the language model's weights and penalties
+  bool ok = false;                        // false: no path (too few frames for any network path)
+  std::vector<TimedUnit> phones;          // the best path's phonemes, in order, covering all frames
+  std::vector<int> states;                // per frame: state within its phoneme (0..S-1)
+  double log_likelihood = 0.0;            // acoustic log-likelihood of the best path
+  double score = 0.0;                     // with the language model's weights and penalties
   std::vector<PhonemeId> Labels() const;  // the phonemes of `phones`
 };
 

@@ -8,9 +8,9 @@
 //               frames) that leaves at least `min_segment` frames before it. Without such a pause
 //               the cut is in the middle of the longest SIL (of those that leave min_segment
 //               frames, if any do), or, with no SIL at all, at the end of the buffer (a hard cut,
-//               the one place a seam can show). Frames after the cut wait for the next segment. Memory and latency are
-//               bounded by `max_segment`; segments meet inside a silence, where both sides are the
-//               closed mouth of SIL, so no seam shows.
+//               the one place a seam can show). Frames after the cut wait for the next segment.
+//               Memory and latency are bounded by `max_segment`; segments meet inside a silence,
+//               where both sides are the closed mouth of SIL, so no seam shows.
 //   latency     a frame can wait for max_segment - 1 more frames before its segment is converted.
 //   result      per segment: the visual parameters (100 Hz), per-frame viseme posteriors (the
 //               visual chain's state occupation summed per viseme, a confidence), the recognised
@@ -44,13 +44,13 @@ struct StreamConverterOptions {
 };
 
 struct SegmentResult {
-  int64_t start = 0;                    // first frame, counted from the stream's start (Reset)
-  Eigen::MatrixXf visual;               // frames x visual_dim, 100 Hz
-  Eigen::MatrixXf viseme_posteriors;    // frames x NumVisemes(), rows sum to 1
-  std::vector<TimedUnit> phones;        // frames relative to `start`
-  std::vector<TimedUnit> visemes;       // frames relative to `start`
-  double log_likelihood = 0.0;          // per frame, of the audio and the final visual estimate
-  std::vector<double> objective;        // per frame, per iteration (Fig. 10)
+  int64_t start = 0;                  // first frame, counted from the stream's start (Reset)
+  Eigen::MatrixXf visual;             // frames x visual_dim, 100 Hz
+  Eigen::MatrixXf viseme_posteriors;  // frames x NumVisemes(), rows sum to 1
+  std::vector<TimedUnit> phones;      // frames relative to `start`
+  std::vector<TimedUnit> visemes;     // frames relative to `start`
+  double log_likelihood = 0.0;        // per frame, of the audio and the final visual estimate
+  std::vector<double> objective;      // per frame, per iteration (Fig. 10)
   int iterations = 0;
   bool converged = false;
   int64_t end() const { return start + visual.rows(); }
