@@ -523,10 +523,8 @@ static bool gst_chmm_convert_load_bundle(GstChmmConvert* self, const std::string
   }
   try {
     auto bundle = std::make_unique<chmm::Bundle>(chmm::LoadBundle(path));
-    st->bigram = bundle->phone_bigram.empty()
-                     ? chmm::PhoneBigram()
-                     : chmm::PhoneBigram::Parse(bundle->phone_bigram, path + "/phone-bigram.txt");
-    st->dictionary = chmm::Dictionary::Parse(bundle->dictionary, path + "/dictionary.txt");
+    st->bigram = bundle->Bigram();
+    st->dictionary = bundle->Pronunciations();
     st->bundle = std::move(bundle);
   } catch (const std::exception& e) {
     GST_ELEMENT_ERROR(self, RESOURCE, OPEN_READ,
@@ -1097,12 +1095,25 @@ static gboolean gst_chmm_convert_sink_event(GstPad* pad, GstObject* parent, GstE
   return gst_pad_event_default(pad, parent, event);
 }
 
+// Answers a CAPS query with `caps` (taken) intersected with the query's filter.
+static gboolean gst_chmm_convert_answer_caps(GstQuery* query, GstCaps* caps) {
+  GstCaps* filter;
+  gst_query_parse_caps(query, &filter);
+  if (filter) {
+    GstCaps* both = gst_caps_intersect_full(filter, caps, GST_CAPS_INTERSECT_FIRST);
+    gst_caps_unref(caps);
+    caps = both;
+  }
+  gst_query_set_caps_result(query, caps);
+  gst_caps_unref(caps);
+  return TRUE;
+}
+
 static gboolean gst_chmm_convert_sink_query(GstPad* pad, GstObject* parent, GstQuery* query) {
   GstChmmConvert* self = GST_CHMM_CONVERT(parent);
 
   switch (GST_QUERY_TYPE(query)) {
     case GST_QUERY_CAPS: {
-      GstCaps* filter;
       GstCaps* caps = gst_static_pad_template_get_caps(&sink_template);
 
       // With the bundle known, only its audio dimension.
@@ -1111,15 +1122,7 @@ static gboolean gst_chmm_convert_sink_query(GstPad* pad, GstObject* parent, GstQ
         gst_caps_set_simple(caps, "dimension", G_TYPE_INT,
                             self->state->bundle->recognition.audio_dim, nullptr);
       }
-      gst_query_parse_caps(query, &filter);
-      if (filter) {
-        GstCaps* both = gst_caps_intersect_full(filter, caps, GST_CAPS_INTERSECT_FIRST);
-        gst_caps_unref(caps);
-        caps = both;
-      }
-      gst_query_set_caps_result(query, caps);
-      gst_caps_unref(caps);
-      return TRUE;
+      return gst_chmm_convert_answer_caps(query, caps);
     }
     case GST_QUERY_ACCEPT_CAPS: {
       GstCaps* caps;
@@ -1144,19 +1147,10 @@ static gboolean gst_chmm_convert_src_query(GstPad* pad, GstObject* parent, GstQu
 
   switch (GST_QUERY_TYPE(query)) {
     case GST_QUERY_CAPS: {
-      GstCaps* filter;
       GstCaps* caps = gst_pad_get_current_caps(pad);
 
       if (!caps) caps = gst_chmm_convert_allowed_src_caps(self);
-      gst_query_parse_caps(query, &filter);
-      if (filter) {
-        GstCaps* both = gst_caps_intersect_full(filter, caps, GST_CAPS_INTERSECT_FIRST);
-        gst_caps_unref(caps);
-        caps = both;
-      }
-      gst_query_set_caps_result(query, caps);
-      gst_caps_unref(caps);
-      return TRUE;
+      return gst_chmm_convert_answer_caps(query, caps);
     }
     case GST_QUERY_LATENCY: {
       gboolean live;

@@ -30,9 +30,10 @@ Bundle SmallBundle() {
   b.appearance = trainer.Train(ao);
   b.attribution = "test attribution";
   b.appearance.set_attribution(b.attribution);
-  b.recognition = AvModel::Create("recognition", Structure::kHmm, UnitSet::kPhoneme, 3, 39, 9,
-                                  Feature::kAudio);
-  for (const SystemSpec& s : TableSystems()) b.systems.push_back(AvModel::CreateSystem(s, 3, 39, 9));
+  b.recognition =
+      AvModel::Create("recognition", Structure::kHmm, UnitSet::kPhoneme, 3, 39, 9, Feature::kAudio);
+  for (const SystemSpec& s : TableSystems())
+    b.systems.push_back(AvModel::CreateSystem(s, 3, 39, 9));
   b.systems[4].chains[0].stay(7, 2) = 0.25;
   b.dictionary = "bin B IH N\n";
   b.training_json = "{\"systems\": {}}\n";
@@ -80,6 +81,23 @@ TEST(Bundle, RoundTrip) {
   }
 }
 
+// The optional files: absent in older bundles (empty fields), carried and checked when present.
+TEST(Bundle, OptionalBigramAndStateMeans) {
+  Bundle b = SmallBundle();
+  SaveBundle(b, Dir("opt0"));
+  EXPECT_TRUE(LoadBundle(Dir("opt0")).phone_bigram.empty());
+  EXPECT_FALSE(fs::exists(Dir("opt0") + "/phone-bigram.txt"));
+  b.phone_bigram = "chmm-phone-bigram 1\nB IH 3\nend\n";
+  b.state_means = std::string("CHMMSTM1 not parsed by the bundle");
+  SaveBundle(b, Dir("opt"));
+  const Bundle back = LoadBundle(Dir("opt"));
+  EXPECT_EQ(back.phone_bigram, b.phone_bigram);
+  EXPECT_EQ(back.state_means, b.state_means);
+  Rewrite(Dir("opt") + "/phone-bigram.txt", [](std::string* s) { (*s)[20] ^= 1; });
+  EXPECT_NE(LoadError(Dir("opt")).find("phone-bigram.txt: checksum mismatch"), std::string::npos)
+      << LoadError(Dir("opt"));
+}
+
 TEST(Bundle, RefusesDamage) {
   const Bundle b = SmallBundle();
   struct Case {
@@ -107,7 +125,8 @@ TEST(Bundle, RefusesDamage) {
        "MANIFEST"},
       {"edited manifest",
        [](const std::string& d) {
-         Rewrite(d + "/MANIFEST", [](std::string* s) { s->insert(s->find("system"), "system x\n"); });
+         Rewrite(d + "/MANIFEST",
+                 [](std::string* s) { s->insert(s->find("system"), "system x\n"); });
        },
        "MANIFEST: checksum mismatch"},
       {"no manifest", [](const std::string& d) { fs::remove(d + "/MANIFEST"); }, "no MANIFEST"},

@@ -477,7 +477,7 @@ TEST(ChmmConvertPlugin, ComesFromTheBuildDirWithItsDefaults) {
         << specs[i]->name;
   }
   g_free(specs);
-  EXPECT_EQ(ours, 9);
+  EXPECT_EQ(ours, 10);
 }
 
 // --- Negotiation --------------------------------------------------------------------------------
@@ -597,9 +597,7 @@ TEST_P(ChmmConvertTiming, OneBufferPerFrameFromANonZeroBase) {
 
   // The library on the same frames.
   const chmm::Bundle bundle = chmm::LoadBundle(BundleDir());
-  const chmm::Recognizer recognizer(bundle.recognition,
-                                    chmm::PhoneBigram::Parse(bundle.phone_bigram, "bigram"),
-                                    chmm::Dictionary::Parse(bundle.dictionary, "dictionary"));
+  const chmm::Recognizer recognizer(bundle.recognition, bundle.Bigram(), bundle.Pronunciations());
   const Eigen::MatrixXf audio =
       Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
           f.data(), n, kAudioDim);
@@ -735,9 +733,7 @@ TEST_F(ChmmConvertTest, MergeVisualMixturesConvertsWithTheMergedModel) {
   const std::vector<OutFrame> out = PullAll(h.get());
   ASSERT_EQ(static_cast<int64_t>(out.size()), n);
   const chmm::Bundle bundle = chmm::LoadBundle(BundleDir());
-  const chmm::Recognizer recognizer(bundle.recognition,
-                                    chmm::PhoneBigram::Parse(bundle.phone_bigram, "bigram"),
-                                    chmm::Dictionary::Parse(bundle.dictionary, "dictionary"));
+  const chmm::Recognizer recognizer(bundle.recognition, bundle.Bigram(), bundle.Pronunciations());
   chmm::AvModel merged = bundle.System("ph-vi-chmm");
   chmm::MergeAvMixtures(&merged, chmm::Feature::kVisual);
   const Eigen::MatrixXf audio =

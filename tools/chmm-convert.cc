@@ -59,12 +59,8 @@ int Run(const Args& a) {
   const Bundle bundle = LoadBundle(a.bundle);
   AvModel system = bundle.System(a.system);
   if (a.merge_visual) MergeAvMixtures(&system, Feature::kVisual);
-  const PhoneBigram bigram =
-      bundle.phone_bigram.empty()
-          ? PhoneBigram()
-          : PhoneBigram::Parse(bundle.phone_bigram, a.bundle + "/phone-bigram.txt");
-  const Dictionary dict = Dictionary::Parse(bundle.dictionary, a.bundle + "/dictionary.txt");
-  const Recognizer recognizer(bundle.recognition, bigram, dict, a.conv.recognizer);
+  const Dictionary dict = bundle.Pronunciations();
+  const Recognizer recognizer(bundle.recognition, bundle.Bigram(), dict, a.conv.recognizer);
 
   const std::vector<float> pcm = media::DecodeAudio(a.audio, 16000);
   int64_t frames = 0;
@@ -151,18 +147,6 @@ int main(int argc, char** argv) {
     const char* v = argv[++i];
     double seconds = 0.0;
     try {
-      auto need_int = [&](int lo, int hi, int* out) {
-        if (!chmm::tools::ParseInt(v, lo, hi, out)) {
-          throw std::invalid_argument(arg + " wants a whole number from " + std::to_string(lo) +
-                                      " to " + std::to_string(hi) + ", not '" + v + "'");
-        }
-      };
-      auto need_double = [&](double lo, double hi, double* out) {
-        if (!chmm::tools::ParseDouble(v, lo, hi, out)) {
-          throw std::invalid_argument(arg + " wants a number from " + std::to_string(lo) + " to " +
-                                      std::to_string(hi) + ", not '" + v + "'");
-        }
-      };
       if (arg == "--bundle")
         a.bundle = v;
       else if (arg == "--audio")
@@ -180,24 +164,17 @@ int main(int argc, char** argv) {
       else if (arg == "--text")
         a.text = v, a.have_text = true;
       else if (arg == "--max-iterations")
-        need_int(0, 1000, &a.conv.conversion.max_iterations);
+        a.conv.conversion.max_iterations = chmm::tools::IntOption(arg, v, 0, 1000);
       else if (arg == "--tolerance")
-        need_double(0.0, 1.0, &a.conv.conversion.tolerance);
+        a.conv.conversion.tolerance = chmm::tools::DoubleOption(arg, v, 0.0, 1.0);
       else if (arg == "--rate") {
-        need_int(25, 100, &a.rate);
+        a.rate = chmm::tools::IntOption(arg, v, 25, 100);
         if (a.rate != 25 && a.rate != 100) return Usage("--rate is 25 or 100");
       } else if (arg == "--max-segment") {
-        need_double(2.0, 3600.0, &seconds);
+        seconds = chmm::tools::DoubleOption(arg, v, 2.0, 3600.0);
         a.conv.max_segment = static_cast<int>(seconds * 100.0);
       } else if (arg == "--grammar") {
-        const std::string g = v;
-        using G = chmm::RecognizerOptions::Grammar;
-        if (g == "phone-loop")
-          a.conv.recognizer.grammar = G::kPhoneLoop;
-        else if (g == "grid-words")
-          a.conv.recognizer.grammar = G::kGridWords;
-        else
-          return Usage("--grammar is phone-loop or grid-words, not '" + g + "'");
+        a.conv.recognizer.grammar = chmm::tools::GrammarOption(v);
       } else {
         return Usage("unknown option " + arg);
       }

@@ -139,12 +139,8 @@ int Run(const Args& a) {
   }
   if (chmm_system == nullptr) chmm_system = systems.back();
 
-  const PhoneBigram bigram =
-      bundle.phone_bigram.empty()
-          ? PhoneBigram()
-          : PhoneBigram::Parse(bundle.phone_bigram, a.bundle + "/phone-bigram.txt");
-  const Dictionary dict = Dictionary::Parse(bundle.dictionary, a.bundle + "/dictionary.txt");
-  const Recognizer recognizer(bundle.recognition, bigram, dict, a.conv.recognizer);
+  const Dictionary dict = bundle.Pronunciations();
+  const Recognizer recognizer(bundle.recognition, bundle.Bigram(), dict, a.conv.recognizer);
   StateMeans oracle_means;
   if (!bundle.state_means.empty()) {
     oracle_means = StateMeans::Parse(bundle.state_means, a.bundle + "/state-means.bin");
@@ -424,18 +420,6 @@ int main(int argc, char** argv) {
     }
     if (i + 1 >= argc) return Usage(arg + " needs a value");
     const char* v = argv[++i];
-    auto need_int = [&](int lo, int hi, int* out) {
-      if (!chmm::tools::ParseInt(v, lo, hi, out)) {
-        throw std::invalid_argument(arg + " wants a whole number from " + std::to_string(lo) +
-                                    " to " + std::to_string(hi) + ", not '" + v + "'");
-      }
-    };
-    auto need_double = [&](double lo, double hi, double* out) {
-      if (!chmm::tools::ParseDouble(v, lo, hi, out)) {
-        throw std::invalid_argument(arg + " wants a number from " + std::to_string(lo) + " to " +
-                                    std::to_string(hi) + ", not '" + v + "'");
-      }
-    };
     try {
       if (arg == "--data")
         a.data = v;
@@ -450,17 +434,17 @@ int main(int argc, char** argv) {
       else if (arg == "--cache")
         a.cache = v;
       else if (arg == "--limit")
-        need_int(1, 1 << 30, &a.limit);
+        a.limit = chmm::tools::IntOption(arg, v, 1, 1 << 30);
       else if (arg == "--threads")
-        need_int(1, 256, &a.threads);
+        a.threads = chmm::tools::IntOption(arg, v, 1, 256);
       else if (arg == "--max-iterations")
-        need_int(0, 1000, &a.conv.conversion.max_iterations);
+        a.conv.conversion.max_iterations = chmm::tools::IntOption(arg, v, 0, 1000);
       else if (arg == "--tolerance")
-        need_double(0.0, 1.0, &a.conv.conversion.tolerance);
+        a.conv.conversion.tolerance = chmm::tools::DoubleOption(arg, v, 0.0, 1.0);
       else if (arg == "--lm-scale")
-        need_double(0.0, 1000.0, &a.conv.recognizer.lm_scale);
+        a.conv.recognizer.lm_scale = chmm::tools::DoubleOption(arg, v, 0.0, 1000.0);
       else if (arg == "--insertion-penalty") {
-        need_double(-1000.0, 1000.0, &a.conv.recognizer.insertion_penalty);
+        a.conv.recognizer.insertion_penalty = chmm::tools::DoubleOption(arg, v, -1000.0, 1000.0);
       } else if (arg == "--weighting") {
         const std::string g = v;
         using W = chmm::ComponentWeighting;
@@ -473,13 +457,7 @@ int main(int argc, char** argv) {
         else
           return Usage("--weighting is posterior, printed or prior, not '" + g + "'");
       } else if (arg == "--grammar") {
-        const std::string g = v;
-        if (g == "phone-loop")
-          a.conv.recognizer.grammar = chmm::RecognizerOptions::Grammar::kPhoneLoop;
-        else if (g == "grid-words")
-          a.conv.recognizer.grammar = chmm::RecognizerOptions::Grammar::kGridWords;
-        else
-          return Usage("--grammar is phone-loop or grid-words, not '" + g + "'");
+        a.conv.recognizer.grammar = chmm::tools::GrammarOption(v);
       } else if (arg == "--systems") {
         std::stringstream ss(v);
         std::string name;

@@ -3,6 +3,10 @@
 
 #include <cerrno>
 #include <cstdlib>
+#include <stdexcept>
+#include <string>
+
+#include "chmm/recognizer.h"
 
 namespace chmm::tools {
 
@@ -24,6 +28,29 @@ inline bool ParseDouble(const char* s, double lo, double hi, double* out) {
   if (errno != 0 || end == s || *end != '\0' || !(v >= lo && v <= hi)) return false;
   *out = v;
   return true;
+}
+
+// The value of option `name`, or std::invalid_argument saying what the option wants.
+inline int IntOption(const std::string& name, const char* v, int lo, int hi) {
+  int out = 0;
+  if (!ParseInt(v, lo, hi, &out)) {
+    throw std::invalid_argument(name + " wants a whole number from " + std::to_string(lo) + " to " +
+                                std::to_string(hi) + ", not '" + v + "'");
+  }
+  return out;
+}
+inline double DoubleOption(const std::string& name, const char* v, double lo, double hi) {
+  double out = 0.0;
+  if (!ParseDouble(v, lo, hi, &out)) {
+    throw std::invalid_argument(name + " wants a number from " + std::to_string(lo) + " to " +
+                                std::to_string(hi) + ", not '" + v + "'");
+  }
+  return out;
+}
+inline RecognizerOptions::Grammar GrammarOption(const std::string& v) {
+  if (v == "phone-loop") return RecognizerOptions::Grammar::kPhoneLoop;
+  if (v == "grid-words") return RecognizerOptions::Grammar::kGridWords;
+  throw std::invalid_argument("--grammar is phone-loop or grid-words, not '" + v + "'");
 }
 
 }  // namespace chmm::tools

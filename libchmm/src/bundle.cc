@@ -55,6 +55,15 @@ const AvModel& Bundle::System(const std::string& name) const {
                           (names.empty() ? std::string("none") : names) + ")");
 }
 
+PhoneBigram Bundle::Bigram() const {
+  return phone_bigram.empty() ? PhoneBigram()
+                              : PhoneBigram::Parse(phone_bigram, "phone-bigram.txt");
+}
+
+Dictionary Bundle::Pronunciations() const {
+  return Dictionary::Parse(dictionary, "dictionary.txt");
+}
+
 std::string SerializeAvModelFile(const AvModel& model, const std::string& attribution) {
   std::string s(kAvmMagic, sizeof kAvmMagic);
   binio::PutU32(&s, kAvmVersion);
@@ -102,7 +111,8 @@ void SaveBundle(const Bundle& b, const std::string& dir_in) {
     throw std::runtime_error(dir + ": exists and is not a folder");
   }
   if (fs::is_directory(dir) && !fs::exists(fs::path(dir) / "MANIFEST") && !fs::is_empty(dir)) {
-    throw std::runtime_error(dir + ": a folder that is not a chmm bundle (no MANIFEST); not "
+    throw std::runtime_error(dir +
+                             ": a folder that is not a chmm bundle (no MANIFEST); not "
                              "replacing it");
   }
   std::vector<std::pair<std::string, std::string>> files;
@@ -174,35 +184,36 @@ Bundle LoadBundle(const std::string& dir) {
   Bundle b;
   std::vector<std::string> system_names;
   std::vector<std::tuple<std::string, uint64_t, std::string>> files;
-  internal::ForEachLine(body, [&](int line_no, const std::string& line,
-                                  const std::vector<std::string>&) {
-    std::istringstream in(line);
-    std::string key;
-    in >> key;
-    const std::string where = man_path + ":" + std::to_string(line_no) + ": ";
-    if (line_no == 1) {
-      int version = -1;
-      if (key != "chmm-bundle" || !(in >> version)) throw std::runtime_error(where + "not a bundle");
-      if (version != kBundleFormatVersion) {
-        throw std::runtime_error(where + "bundle format version " + std::to_string(version) +
-                                 ", this build reads version " +
-                                 std::to_string(kBundleFormatVersion));
-      }
-    } else if (key == "system") {
-      std::string n;
-      if (!(in >> n) || !SafeName(n)) throw std::runtime_error(where + "bad system line");
-      system_names.push_back(n);
-    } else if (key == "file") {
-      std::string n, hex;
-      uint64_t size = 0;
-      if (!(in >> n >> size >> hex) || n.find('/') != std::string::npos || hex.size() != 16) {
-        throw std::runtime_error(where + "bad file line");
-      }
-      files.emplace_back(n, size, hex);
-    } else if (!key.empty()) {
-      throw std::runtime_error(where + "unknown entry '" + key + "'");
-    }
-  });
+  internal::ForEachLine(
+      body, [&](int line_no, const std::string& line, const std::vector<std::string>&) {
+        std::istringstream in(line);
+        std::string key;
+        in >> key;
+        const std::string where = man_path + ":" + std::to_string(line_no) + ": ";
+        if (line_no == 1) {
+          int version = -1;
+          if (key != "chmm-bundle" || !(in >> version))
+            throw std::runtime_error(where + "not a bundle");
+          if (version != kBundleFormatVersion) {
+            throw std::runtime_error(where + "bundle format version " + std::to_string(version) +
+                                     ", this build reads version " +
+                                     std::to_string(kBundleFormatVersion));
+          }
+        } else if (key == "system") {
+          std::string n;
+          if (!(in >> n) || !SafeName(n)) throw std::runtime_error(where + "bad system line");
+          system_names.push_back(n);
+        } else if (key == "file") {
+          std::string n, hex;
+          uint64_t size = 0;
+          if (!(in >> n >> size >> hex) || n.find('/') != std::string::npos || hex.size() != 16) {
+            throw std::runtime_error(where + "bad file line");
+          }
+          files.emplace_back(n, size, hex);
+        } else if (!key.empty()) {
+          throw std::runtime_error(where + "unknown entry '" + key + "'");
+        }
+      });
   if (files.size() > kMaxManifestFiles) throw std::runtime_error(man_path + ": too many files");
   std::map<std::string, std::string> contents;
   for (const auto& [name, size, hex] : files) {
@@ -210,8 +221,10 @@ Bundle LoadBundle(const std::string& dir) {
     if (!FileExists(path)) throw std::runtime_error(path + ": missing (the manifest lists it)");
     std::string bytes = ReadFileBytes(path);
     if (bytes.size() != size) {
-      throw std::runtime_error(path + ": " + std::to_string(bytes.size()) + " bytes, the manifest "
-                               "says " + std::to_string(size) + " (truncated or replaced)");
+      throw std::runtime_error(path + ": " + std::to_string(bytes.size()) +
+                               " bytes, the manifest "
+                               "says " +
+                               std::to_string(size) + " (truncated or replaced)");
     }
     if (Hex(Checksum(bytes)) != hex) {
       throw std::runtime_error(path + ": checksum mismatch (corrupt or replaced)");
@@ -236,7 +249,8 @@ Bundle LoadBundle(const std::string& dir) {
     }
     if (m.audio_dim != b.recognition.audio_dim ||
         (m.UsesVisual() && m.visual_dim != b.appearance.FeatureDim())) {
-      throw std::runtime_error(dir + "/" + n + ".avm: feature dimensions disagree with the "
+      throw std::runtime_error(dir + "/" + n +
+                               ".avm: feature dimensions disagree with the "
                                "recognition and appearance models");
     }
     b.systems.push_back(std::move(m));
@@ -244,8 +258,12 @@ Bundle LoadBundle(const std::string& dir) {
   b.dictionary = need("dictionary.txt");
   auto tj = contents.find("training.json");
   if (tj != contents.end()) b.training_json = tj->second;
+  Dictionary::Parse(b.dictionary, dir + "/dictionary.txt");  // throws naming the line
   auto pb = contents.find("phone-bigram.txt");
-  if (pb != contents.end()) b.phone_bigram = pb->second;
+  if (pb != contents.end()) {
+    b.phone_bigram = pb->second;
+    PhoneBigram::Parse(b.phone_bigram, dir + "/phone-bigram.txt");
+  }
   auto sm = contents.find("state-means.bin");
   if (sm != contents.end()) b.state_means = sm->second;
   return b;

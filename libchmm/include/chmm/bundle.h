@@ -26,6 +26,8 @@
 
 #include "chmm/appearance.h"
 #include "chmm/av_model.h"
+#include "chmm/recognizer.h"
+#include "chmm/units.h"
 
 namespace chmm {
 
@@ -38,12 +40,16 @@ struct Bundle {
   std::string dictionary;     // CMUdict-format text
   std::string training_json;  // may be empty
   // Optional files (bundles written before they existed lack them):
-  std::string phone_bigram;   // phone-bigram.txt, PhoneBigram::ToText(); empty: a uniform loop
-  std::string state_means;    // state-means.bin, StateMeans::Serialize() (chmm/evaluation.h)
-  std::string attribution;    // written to ATTRIBUTION.txt and into every model file
+  std::string phone_bigram;  // phone-bigram.txt, PhoneBigram::ToText(); empty: a uniform loop
+  std::string state_means;   // state-means.bin, StateMeans::Serialize() (chmm/evaluation.h)
+  std::string attribution;   // written to ATTRIBUTION.txt and into every model file
 
   // The system named `name`; throws std::out_of_range listing the bundle's systems.
   const AvModel& System(const std::string& name) const;
+  // The recogniser's phone bigram (a uniform loop when the bundle has none) and the dictionary,
+  // parsed (LoadBundle has checked that they parse).
+  PhoneBigram Bigram() const;
+  Dictionary Pronunciations() const;
 };
 
 void SaveBundle(const Bundle& bundle, const std::string& dir);
