@@ -115,6 +115,7 @@ exe = executable('test-chmm-eval', files('test_chmm_eval.cc'),
   dependencies : [test_util_dep, dependency('gtest', main : true)],
   cpp_args : ['-DCHMM_TRAIN_EXE="' + chmm_train.full_path() + '"',
               '-DCHMM_EVAL_EXE="' + chmm_eval.full_path() + '"',
-              '-DCHMM_CONVERT_EXE="' + chmm_convert.full_path() + '"'])
+              '-DCHMM_CONVERT_EXE="' + chmm_convert.full_path() + '"',
+              '-DCHMM_FEATURES_EXE="' + chmm_features.full_path() + '"'])
 test('chmm_eval', exe, env : base_env, protocol : 'gtest', timeout : 600,
-  depends : [chmm_train, chmm_eval, chmm_convert])
+  depends : [chmm_train, chmm_eval, chmm_convert, chmm_features])

@@ -7,8 +7,12 @@
 #include <regex>
 #include <string>
 
+#include "chmm/bundle.h"
+#include "chmm/corpus.h"
 #include "chmm/fileutil.h"
 #include "chmm/htk.h"
+#include "chmm/stream_converter.h"
+#include "chmm/units.h"
 #include "testutil.h"
 
 namespace chmm {
@@ -115,6 +119,62 @@ TEST_F(ChmmEval, ConvertExportsTimingsAndParameters) {
                             " --text 'bin blue at f two now' --phones-tsv " + Quote(tsv));
   ASSERT_EQ(t.status, 0) << t.err;
   EXPECT_NE(t.err.find("B IH N B L UW AE T EH F T UW N AW"), std::string::npos) << t.err;
+}
+
+// Four test sentences end to end (12 s) through the stream converter with 4 s segments: every cut
+// falls inside a silence of the sentences' own phone alignment, and the visual parameters do not
+// jump there more than they move between ordinary frames (no seam).
+TEST_F(ChmmEval, StreamSegmentsMeetInsidePauses) {
+  const Corpus corpus(grid_);
+  std::vector<std::string> ids = corpus.ReadList("test.txt");
+  ids.resize(4);
+  Eigen::MatrixXf audio(0, 39);
+  std::vector<std::pair<int, int>> silences;  // frames [a, b) of the alignment's SIL
+  for (const std::string& id : ids) {
+    const std::string htk = dir_ + "/" + id + ".htk";
+    const test::ToolRun r =
+        test::RunTool(CHMM_FEATURES_EXE, Quote(corpus.MediaPath(id)) + " " + Quote(htk));
+    ASSERT_EQ(r.status, 0) << r.err;
+    const HtkFeatures f = ReadHtk(htk);
+    const int base = static_cast<int>(audio.rows());
+    audio.conservativeResize(base + f.frames, Eigen::NoChange);
+    audio.bottomRows(f.frames) =
+        Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+            f.data.data(), f.frames, f.dim);
+    for (const PhoneSegment& p : corpus.Phones(id)) {
+      if (PhonemeIndex(p.phone) == SilPhoneme()) {
+        silences.emplace_back(base + static_cast<int>(p.start * 100),
+                              base + static_cast<int>(p.end * 100));
+      }
+    }
+  }
+  const Bundle b = LoadBundle(dir_ + "/bundle");
+  const Recognizer rec(b.recognition, b.Bigram(), b.Pronunciations());
+  StreamConverterOptions o;
+  o.max_segment = 400;
+  StreamConverter sc(b.System("ph-vi-chmm"), rec, o);
+  const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rows = audio;
+  sc.Push(rows.data(), static_cast<int>(rows.rows()));
+  sc.Finish();
+  const std::vector<SegmentResult> segs = sc.Take();
+  ASSERT_GE(segs.size(), 3u);
+  Eigen::MatrixXf visual(audio.rows(), 90);
+  for (const SegmentResult& s : segs) visual.middleRows(s.start, s.visual.rows()) = s.visual;
+  // Frame-to-frame changes over the whole output, and their 95th percentile.
+  std::vector<float> steps;
+  for (Eigen::Index t = 1; t < visual.rows(); ++t) {
+    steps.push_back((visual.row(t) - visual.row(t - 1)).norm());
+  }
+  std::vector<float> sorted = steps;
+  std::sort(sorted.begin(), sorted.end());
+  const float p95 = sorted[sorted.size() * 95 / 100];
+  for (size_t i = 0; i + 1 < segs.size(); ++i) {
+    const int cut = static_cast<int>(segs[i].end());
+    bool in_silence = false;
+    for (const auto& [a, e] : silences) in_silence |= a <= cut && cut < e;
+    EXPECT_TRUE(in_silence) << "cut at frame " << cut;
+    EXPECT_LE(steps[cut - 1], p95) << "a jump at the cut (frame " << cut << ")";
+  }
 }
 
 TEST_F(ChmmEval, BadInputGivesOneLineErrors) {
