@@ -18,6 +18,7 @@ libchmm_sources = files(
   'src/recognizer.cc',
   'src/stream_converter.cc',
   'src/evaluation.cc',
+  'src/mouth_renderer.cc',
 )
 
 libchmm = library('chmm', libchmm_sources,

@@ -22,6 +22,7 @@
 #include "chmm/corpus.h"
 #include "chmm/evaluation.h"
 #include "chmm/mfcc.h"
+#include "chmm/mouth_renderer.h"
 #include "chmm/recognizer.h"
 #include "chmm/training.h"
 #include "chmm/units.h"
@@ -224,6 +225,30 @@ int Run(const Args& a) {
                  100.0 * appearance.VariancePreserved(), appearance.FeatureDim());
   }
 
+  // The performance refinement's typical mouths (Sec. 6.1): chosen among every 5th video frame of
+  // the training sentences.
+  std::string typical_bytes;
+  {
+    const int crop_size = appearance.CropSize();
+    std::vector<uint8_t> pool;
+    for (size_t i = 0; i < train_ids.size(); ++i) {
+      const tools::SentenceFrontEnd& fe = fes[i];
+      if (static_cast<size_t>(fe.video_frames) * crop_size > fe.crops.size()) continue;
+      for (int f = 0; f < fe.video_frames; f += 5) {
+        const uint8_t* c = fe.crops.data() + size_t(f) * crop_size;
+        pool.insert(pool.end(), c, c + crop_size);
+      }
+    }
+    const int64_t n = static_cast<int64_t>(pool.size() / crop_size);
+    if (n > 0 && fes[0].crop_width == appearance.Width() &&
+        fes[0].crop_height == appearance.Height()) {
+      const TypicalMouths typical = TypicalMouths::Select(appearance, pool.data(), n);
+      typical_bytes = typical.Serialize();
+      std::fprintf(stderr, "[%s] typical mouths: %d of %lld training frames\n",
+                   Duration(elapsed()).c_str(), typical.size(), static_cast<long long>(n));
+    }
+  }
+
   std::vector<AvUtterance> train, val;
   for (size_t i = 0; i < fes.size(); ++i) {
     AvUtterance u;
@@ -375,6 +400,7 @@ int Run(const Args& a) {
   Bundle b;
   b.phone_bigram = bigram.ToText();
   b.state_means = StateMeans::Estimate(train, kOracleStates).Serialize();
+  b.typical_mouths = std::move(typical_bytes);
   b.appearance = std::move(appearance);
   b.recognition = trained.audio_hmm;
   b.recognition.name = "recognition";

@@ -130,6 +130,7 @@ void SaveBundle(const Bundle& b, const std::string& dir_in) {
   if (!b.training_json.empty()) files.emplace_back("training.json", b.training_json);
   if (!b.phone_bigram.empty()) files.emplace_back("phone-bigram.txt", b.phone_bigram);
   if (!b.state_means.empty()) files.emplace_back("state-means.bin", b.state_means);
+  if (!b.typical_mouths.empty()) files.emplace_back("typical-mouths.bin", b.typical_mouths);
 
   std::ostringstream man;
   man << "chmm-bundle " << kBundleFormatVersion << "\n";
@@ -264,6 +265,8 @@ Bundle LoadBundle(const std::string& dir) {
     b.phone_bigram = pb->second;
     PhoneBigram::Parse(b.phone_bigram, dir + "/phone-bigram.txt");
   }
+  auto tm = contents.find("typical-mouths.bin");
+  if (tm != contents.end()) b.typical_mouths = tm->second;
   auto sm = contents.find("state-means.bin");
   if (sm != contents.end()) b.state_means = sm->second;
   return b;

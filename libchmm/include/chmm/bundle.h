@@ -12,6 +12,8 @@
 //   BUNDLE/phone-bigram.txt  optional: the recogniser's phone bigram counts (recognizer.h)
 //   BUNDLE/state-means.bin   optional: per phoneme state, the mean visual parameters of the
 //                            training frames (the evaluation's oracle, evaluation.h)
+//   BUNDLE/typical-mouths.bin optional: ~500 training mouths' features and detail coefficients,
+//                            for the performance refinement (mouth_renderer.h)
 // An .avm file is "CHMMAVM1", u32 format version, the attribution, one serialised AvModel and an
 // FNV-1a checksum of everything before it.
 //
@@ -42,6 +44,7 @@ struct Bundle {
   // Optional files (bundles written before they existed lack them):
   std::string phone_bigram;  // phone-bigram.txt, PhoneBigram::ToText(); empty: a uniform loop
   std::string state_means;   // state-means.bin, StateMeans::Serialize() (chmm/evaluation.h)
+  std::string typical_mouths;  // typical-mouths.bin, TypicalMouths::Serialize() (mouth_renderer.h)
   std::string attribution;   // written to ATTRIBUTION.txt and into every model file
 
   // The system named `name`; throws std::out_of_range listing the bundle's systems.
