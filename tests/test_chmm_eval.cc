@@ -91,8 +91,35 @@ TEST_F(ChmmEval, JsonHasEveryFieldOfTheIssue) {
   for (const char* png : {"first-coefficient.png", "convergence.png", "systems.png"}) {
     EXPECT_GT(fs::file_size(plots + "/" + png), 1000u) << png;
   }
-  // A GRID folder in the official layout gives the same recognition (the reference comes from the
-  // words, aligned by the recognition model); checked on the shared layout's fields only here.
+}
+
+// GRID's official layout (s1/<id>.mpg, alignments/s1/<id>.align, no phone alignments): the
+// reference phonemes come from the words and the dictionary, their timing (for the oracle) from
+// the recognition model's forced alignment.
+TEST_F(ChmmEval, WorksOnTheOfficialLayout) {
+  const std::string root = dir_ + "/official";
+  fs::create_directories(root + "/s1");
+  fs::create_directories(root + "/alignments/s1");
+  const Corpus shared(grid_);
+  std::string list;
+  for (const std::string& id : {"bbaf2n", "bbaf3s"}) {
+    fs::copy_file(shared.MediaPath(id), root + "/s1/" + id + ".mpg",
+                  fs::copy_options::overwrite_existing);
+    fs::copy_file(shared.WordAlignmentPath(id), root + "/alignments/s1/" + id + ".align",
+                  fs::copy_options::overwrite_existing);
+    list += id + "\n";
+  }
+  WriteFileAtomic(root + "/list.txt", list);
+  const std::string out = dir_ + "/official.json";
+  const test::ToolRun r = test::RunTool(
+      CHMM_EVAL_EXE, "--data " + Quote(root) + " --list " + Quote(root + "/list.txt") +
+                         " --bundle " + Quote(dir_ + "/bundle") + " --json " + Quote(out) +
+                         " --systems ph-hmm,ph-vi-chmm");
+  ASSERT_EQ(r.status, 0) << r.err;
+  const std::string js = ReadFileBytes(out);
+  EXPECT_NEAR(Field(js, "\"frames\""), 150, 4);
+  EXPECT_GT(Field(js, "\"oracle\": \\{\"amse\""), 0.0);
+  EXPECT_LT(Field(js, "\"phone_error_rate\""), 0.5);
 }
 
 TEST_F(ChmmEval, ConvertExportsTimingsAndParameters) {
