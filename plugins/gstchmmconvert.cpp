@@ -1077,10 +1077,18 @@ static gboolean gst_chmm_convert_sink_event(GstPad* pad, GstObject* parent, GstE
       }
       break;
     }
-    case GST_EVENT_EOS:
-      ok = gst_chmm_convert_guarded(self,
-                                    [&] { gst_chmm_convert_drain(self, GST_CLOCK_TIME_NONE); });
+    case GST_EVENT_EOS: {
+      // The last frames' push can fail (downstream not linked or refusing the caps): with no
+      // buffer left to return the flow from, that is an error message, or the pipeline would end
+      // "successfully" without them.
+      GstFlowReturn ret = GST_FLOW_OK;
+      ok = gst_chmm_convert_guarded(
+          self, [&] { ret = gst_chmm_convert_drain(self, GST_CLOCK_TIME_NONE); });
+      if (ok && ret != GST_FLOW_OK && ret != GST_FLOW_FLUSHING && ret != GST_FLOW_EOS) {
+        GST_ELEMENT_FLOW_ERROR(self, ret);
+      }
       break;
+    }
     case GST_EVENT_FLUSH_STOP:
       st->Restart(0);
       gst_segment_init(&st->segment, GST_FORMAT_TIME);

@@ -23,6 +23,7 @@
 #include "gstchmmconvert.h"
 #include "gstmfccextract.h"
 #include "gstmouthtrack.h"
+#include "gstpcamouth.h"
 
 #ifndef PACKAGE
 #define PACKAGE "chmm"
@@ -39,10 +40,12 @@ static gboolean plugin_init(GstPlugin* plugin) {
   ret |= GST_ELEMENT_REGISTER(mfccextract, plugin);
   ret |= GST_ELEMENT_REGISTER(chmmconvert, plugin);
   ret |= GST_ELEMENT_REGISTER(mouthtrack, plugin);
+  ret |= GST_ELEMENT_REGISTER(pcamouth, plugin);
 
   return ret;
 }
 
-GST_PLUGIN_DEFINE(GST_VERSION_MAJOR, GST_VERSION_MINOR, chmm,
-                  "Coupled-HMM speech animation: audio and visual front ends, A/V conversion",
-                  plugin_init, VERSION, "LGPL", PACKAGE, CHMM_PACKAGE_ORIGIN)
+GST_PLUGIN_DEFINE(
+    GST_VERSION_MAJOR, GST_VERSION_MINOR, chmm,
+    "Coupled-HMM speech animation: audio and visual front ends, A/V conversion, mouth synthesis",
+    plugin_init, VERSION, "LGPL", PACKAGE, CHMM_PACKAGE_ORIGIN)

@@ -60,6 +60,12 @@ exe = executable('test-chmmconvert', files('test_chmmconvert.cc', '../plugins/gs
   cpp_args : ['-DCHMM_PLUGIN_BUILD_DIR="' + plugin_build_dir + '"'])
 test('chmmconvert', exe, env : gst_env, protocol : 'gtest', timeout : 300, depends : [chmm_plugin])
 
+# pcamouth on synthetic bundles the test writes (15 x 10 mouths, rows padded to the stride).
+exe = executable('test-pcamouth', files('test_pcamouth.cc'),
+  dependencies : [gst_test_dep, gstvideo_dep, libchmm_dep, test_util_dep],
+  cpp_args : ['-DCHMM_PLUGIN_BUILD_DIR="' + plugin_build_dir + '"'])
+test('pcamouth', exe, env : gst_env, protocol : 'gtest', timeout : 300, depends : [chmm_plugin])
+
 # chmm-features against the independent numpy implementation of the HTK definitions, on GRID's test
 # split (the issue's acceptance figures: correlation > 0.995, MAE < 5 % of std, frames within 2).
 python3_prog = find_program('/usr/bin/python3', 'python3')

@@ -385,7 +385,7 @@ TEST(AppearanceTrainer, RefusesWhatItCannotTrain) {
   std::vector<float> out(m.CropSize());
   EXPECT_THROW(m.Expand(Eigen::VectorXf::Zero(11), nullptr, out.data()), std::invalid_argument);
   ChannelCoeffs detail;
-  detail[1] = Eigen::VectorXf::Zero(3);  // neither empty nor K - r = 7
+  detail[1] = Eigen::VectorXf::Zero(8);  // more than K - r = 7
   EXPECT_THROW(m.Expand(Eigen::VectorXf::Zero(12), &detail, out.data()), std::invalid_argument);
   EXPECT_THROW(m.Project(CropMatrix::Zero(1, 5)), std::invalid_argument);
   const AppearanceModel empty;

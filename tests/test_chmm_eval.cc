@@ -102,7 +102,8 @@ TEST_F(ChmmEval, WorksOnTheOfficialLayout) {
   fs::create_directories(root + "/alignments/s1");
   const Corpus shared(grid_);
   std::string list;
-  for (const std::string& id : {"bbaf2n", "bbaf3s"}) {
+  for (const char* name : {"bbaf2n", "bbaf3s"}) {
+    const std::string id = name;
     fs::copy_file(shared.MediaPath(id), root + "/s1/" + id + ".mpg",
                   fs::copy_options::overwrite_existing);
     fs::copy_file(shared.WordAlignmentPath(id), root + "/alignments/s1/" + id + ".align",

@@ -69,7 +69,7 @@ TEST(TypicalMouths, SelectsCoveringMouthsAndRoundTrips) {
     EXPECT_EQ(t.Nearest(t.features().row(i).transpose()), i);
   }
   const ChannelCoeffs d = t.DetailFor(3, m);
-  for (int c = 0; c < 3; ++c) EXPECT_EQ(d[c].size(), m.NumComponents(c) - 4);
+  for (int c = 0; c < 3; ++c) EXPECT_EQ(d[c].size(), std::min(20, m.NumComponents(c) - 4));
   // Deterministic for a seed; the file round-trips and refuses damage.
   EXPECT_EQ(TypicalMouths::Select(m, crops.data(), 600, 50, 20).Serialize(), t.Serialize());
   const TypicalMouths back = TypicalMouths::Parse(t.Serialize(), "t");

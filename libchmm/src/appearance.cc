@@ -378,10 +378,10 @@ void AppearanceModel::CheckFeature(const Eigen::VectorXf& feature,
   if (!detail) return;
   for (int c = 0; c < kNumChannels; ++c) {
     const Eigen::Index want = NumComponents(c) - num_coeffs_;
-    if ((*detail)[c].size() != 0 && (*detail)[c].size() != want) {
+    if ((*detail)[c].size() > want) {
       throw std::invalid_argument(std::string("appearance model: channel ") + kChannelNames[c] +
                                   " detail has " + std::to_string((*detail)[c].size()) +
-                                  " coefficients, not 0 or " + std::to_string(want));
+                                  " coefficients, more than its " + std::to_string(want));
     }
   }
 }
@@ -397,7 +397,8 @@ void AppearanceModel::ExpandImpl(const Eigen::VectorXf& feature, const ChannelCo
     plane.noalias() +=
         ch.basis.leftCols(num_coeffs_) * feature.segment(c * num_coeffs_, num_coeffs_);
     if (detail && (*detail)[c].size() > 0) {
-      plane.noalias() += ch.basis.rightCols(NumComponents(c) - num_coeffs_) * (*detail)[c];
+      const Eigen::Index n = (*detail)[c].size();  // the first n detail eigenmouths
+      plane.noalias() += ch.basis.middleCols(num_coeffs_, n) * (*detail)[c];
     }
   }
 }

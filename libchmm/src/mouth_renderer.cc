@@ -109,10 +109,8 @@ int TypicalMouths::Nearest(const Eigen::VectorXf& feature) const {
 ChannelCoeffs TypicalMouths::DetailFor(int index, const AppearanceModel& model) const {
   ChannelCoeffs out;
   for (int c = 0; c < kNumChannels; ++c) {
-    const int want = model.NumComponents(c) - model.NumCoeffs();
-    out[c] = Eigen::VectorXf::Zero(std::max(0, want));
-    const int n = std::min(want, detail_);
-    if (n > 0) out[c].head(n) = details_[c].row(index).head(n).transpose();
+    const int n = std::max(0, std::min(model.NumComponents(c) - model.NumCoeffs(), detail_));
+    out[c] = details_[c].row(index).head(n).transpose();
   }
   return out;
 }

@@ -98,8 +98,9 @@ class AppearanceModel {
   ChannelCoeffs DetailOf(const ChannelCoeffs& full) const;
 
   // Eq. 12 (detail == nullptr) and Eq. 16: the crop Ī + A~ g^r (+ the remaining eigenmouths times
-  // g^d) for a visual feature of FeatureDim() values. detail[c] is empty (no detail for channel c)
-  // or holds NumComponents(c) - NumCoeffs() values. Writes CropSize() values: floats as computed,
+  // g^d) for a visual feature of FeatureDim() values. detail[c] holds the first n detail
+  // coefficients of channel c, 0 <= n <= NumComponents(c) - NumCoeffs() (the eigenmouths after
+  // those are left out: their coefficients count as 0). Writes CropSize() values: floats as computed,
   // or uint8 rounded and clamped to 0..255. Throws std::invalid_argument on a size mismatch.
   void Expand(const Eigen::VectorXf& feature, const ChannelCoeffs* detail, float* rgb) const;
   void Expand(const Eigen::VectorXf& feature, const ChannelCoeffs* detail, uint8_t* rgb) const;

@@ -50,8 +50,8 @@ class TypicalMouths {
   int Detail() const { return detail_; }
   // The index of the typical mouth whose visual feature is nearest `feature`.
   int Nearest(const Eigen::VectorXf& feature) const;
-  // Its detail coefficients per channel, sized as AppearanceModel::Expand wants them for `model`
-  // (NumComponents(c) - NumCoeffs() values; those beyond Detail() are 0).
+  // Its detail coefficients per channel, as AppearanceModel::Expand takes them: the first
+  // min(Detail(), NumComponents(c) - NumCoeffs()) of channel c (the rest count as 0).
   ChannelCoeffs DetailFor(int index, const AppearanceModel& model) const;
   const Eigen::MatrixXf& features() const { return features_; }
 
@@ -90,7 +90,11 @@ class MouthRenderer {
   // One frame of visual parameters (model.FeatureDim() values, finite). Appends the crops that
   // became ready (model.CropSize() bytes each) to *out; returns how many.
   int Push(const float* feature, std::vector<uint8_t>* out);
+  // The end of a run: the frame smoothing held back comes out. The noise carries on (a run after a
+  // gap continues the same noise sequence).
   int Finish(std::vector<uint8_t>* out);
+  // Drops the held frame and starts the noise again from the seed (a flush: what follows is what
+  // a new renderer would give).
   void Reset();
   // Frames of delay between Push and its crop: 1 when smoothing, else 0.
   int Delay() const { return opts_.smooth ? 1 : 0; }
