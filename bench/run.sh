@@ -69,6 +69,19 @@ print(f"median of {len(ms)} runs")
 PY
 fi
 
+# Poisson blending (Sec. 6): chmm::PoissonSolver against cv::seamlessClone on the same 360x288 frame,
+# 64x48 patch and elliptical masks, one core, and both against an exact sparse solve.
+if [ -x "$BUILD/bench/bench-poisson" ]; then
+  echo "# Poisson blending (one core): time against cv::seamlessClone, difference from an exact solve"
+  echo
+  echo '```'
+  "${pin[@]}" "$BUILD/bench/bench-poisson" --benchmark_repetitions="$REPS" \
+    --benchmark_out="$tmp/poisson.json" --benchmark_out_format=json 2>/dev/null |
+    awk '/^Mask|^Against|^  chmm|^  cv|^Median|^  mask/'
+  echo '```'
+  echo
+fi
+
 # Training (opt-in: about 15 minutes): chmm-train on the 800 training sentences with validation on
 # val.txt, twice in this run: cold (a fresh front-end cache, so every sentence is decoded and
 # tracked) and warm (the cache reused), both cores. Reported against the 10-minute budget of the

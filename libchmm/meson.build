@@ -9,6 +9,7 @@ libchmm_sources = files(
   'src/units.cc',
   'src/appearance.cc',
   'src/resample.cc',
+  'src/poisson.cc',
   'src/gmm.cc',
   'src/inference.cc',
   'src/av_model.cc',
