@@ -9,9 +9,10 @@ chmm_plugin = shared_module('gstchmm',
     'gstchmmconvert.cpp',
     'gstchmmmeta.cpp',
     'gstpcamouth.cpp',
+    'gstpoissonblend.cpp',
   ),
   cpp_args : ['-DPACKAGE="chmm"', '-DVERSION="' + meson.project_version() + '"'],
-  dependencies : [gst_dep, gstbase_dep, gstaudio_dep, gstvideo_dep, libchmm_dep, libchmm_vision_dep],
+  dependencies : [gst_dep, gstbase_dep, gstaudio_dep, gstvideo_dep, libchmm_dep, libchmm_vision_dep, opencv_dep],
   install : true,
   install_dir : gst_plugins_install_dir)
 

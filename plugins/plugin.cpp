@@ -24,6 +24,7 @@
 #include "gstmfccextract.h"
 #include "gstmouthtrack.h"
 #include "gstpcamouth.h"
+#include "gstpoissonblend.h"
 
 #ifndef PACKAGE
 #define PACKAGE "chmm"
@@ -41,11 +42,12 @@ static gboolean plugin_init(GstPlugin* plugin) {
   ret |= GST_ELEMENT_REGISTER(chmmconvert, plugin);
   ret |= GST_ELEMENT_REGISTER(mouthtrack, plugin);
   ret |= GST_ELEMENT_REGISTER(pcamouth, plugin);
+  ret |= GST_ELEMENT_REGISTER(poissonblend, plugin);
 
   return ret;
 }
 
 GST_PLUGIN_DEFINE(
     GST_VERSION_MAJOR, GST_VERSION_MINOR, chmm,
-    "Coupled-HMM speech animation: audio and visual front ends, A/V conversion, mouth synthesis",
+    "Coupled-HMM speech animation: audio and visual front ends, A/V conversion, mouth synthesis and blending",
     plugin_init, VERSION, "LGPL", PACKAGE, CHMM_PACKAGE_ORIGIN)

@@ -66,6 +66,12 @@ exe = executable('test-pcamouth', files('test_pcamouth.cc'),
   cpp_args : ['-DCHMM_PLUGIN_BUILD_DIR="' + plugin_build_dir + '"'])
 test('pcamouth', exe, env : gst_env, protocol : 'gtest', timeout : 300, depends : [chmm_plugin])
 
+# poissonblend through two harnesses on one element: synthetic 361 x 287 backgrounds (rows padded
+# to the stride) and 15 x 10 mouths, mouthtrack's ROI meta attached by the test.
+exe = executable('test-poissonblend', files('test_poissonblend.cc'),
+  dependencies : [gst_test_dep, gstvideo_dep])
+test('poissonblend', exe, env : gst_env, protocol : 'gtest', timeout : 120, depends : [chmm_plugin])
+
 # chmm-features against the independent numpy implementation of the HTK definitions, on GRID's test
 # split (the issue's acceptance figures: correlation > 0.995, MAE < 5 % of std, frames within 2).
 python3_prog = find_program('/usr/bin/python3', 'python3')

@@ -1,0 +1,682 @@
+/* GStreamer
+ * Copyright (C) 2026 The chmm authors
+ *
+ * This library is free software; you can redistribute it and/or
+ * modify it under the terms of the GNU Library General Public
+ * License as published by the Free Software Foundation; either
+ * version 2 of the License, or (at your option) any later version.
+ *
+ * This library is distributed in the hope that it will be useful,
+ * but WITHOUT ANY WARRANTY; without even the implied warranty of
+ * MERCHANTABILITY or FITNESS FOR A PARTICULAR PURPOSE.  See the GNU
+ * Library General Public License for more details.
+ *
+ * You should have received a copy of the GNU Library General Public
+ * License along with this library; if not, write to the
+ * Free Software Foundation, Inc., 51 Franklin St, Fifth Floor,
+ * Boston, MA 02110-1301, USA.
+ */
+
+// The launch line stays on one line, to be copied as it is.
+// clang-format off
+/**
+ * SECTION:element-poissonblend
+ * @title: poissonblend
+ * @short_description: seamless cloning of the synthesized mouth into the background face video
+ *
+ * poissonblend is the last step of the paper's facial animation unit (Xie & Liu 2007, Sec. 6):
+ * the synthesized mouth (pcamouth's output on the `mouth` pad) is pasted into the background
+ * face video (the `background` pad) by Poisson image editing (chmm::PoissonSolver, exact
+ * seamless cloning), inside an ellipse inscribed in the mouth crop and shrunk by
+ * #GstPoissonBlend:margin pixels so that the seam lies on skin.
+ *
+ * The output has the background's caps and timestamps: one output frame a background frame,
+ * blended with the mouth frame whose running time is the latest not after the background's
+ * (held between mouth frames). Before the first mouth frame the background passes unchanged.
+ *
+ * With #GstPoissonBlend:placement `auto` the crop goes back where mouthtrack cut it: the
+ * similarity transform of the background buffer's `mouth` #GstVideoRegionOfInterestMeta
+ * (`chmm/mouth`: centre, angle, scale), the one chmm::ExtractMouthCrop uses. A buffer without
+ * the meta, or with found=false, reuses the last placement (none yet: pass through). With
+ * `fixed` the crop, scaled by #GstPoissonBlend:scale, goes at (#GstPoissonBlend:x,
+ * #GstPoissonBlend:y), unrotated.
+ *
+ * When the mouth stream ends first its last frame is held until the background ends; when the
+ * background ends the element ends. The file is read twice (a demuxer for each chain): with one
+ * decodebin3 for both, the pipeline stalled in preroll (docs/elements/poissonblend.md).
+ *
+ * ## Example launch line
+ * |[
+ * gst-launch-1.0 filesrc location=bbaf2n.mkv ! matroskademux name=a a.audio_0 ! queue ! decodebin ! audioconvert ! audioresample ! mfccextract ! chmmconvert bundle=grid-s1.bundle ! pcamouth bundle=grid-s1.bundle ! queue ! pb.mouth filesrc location=bbaf2n.mkv ! matroskademux name=v v.video_0 ! queue ! decodebin ! videoconvert ! video/x-raw,format=RGB ! mouthtrack ! pb.background poissonblend name=pb ! videoconvert ! x264enc ! mp4mux ! filesink location=blend.mp4
+ * ]| Replaces the speaker's mouth in bbaf2n.mkv by the one animated from its sound track.
+ */
+// clang-format on
+
+#include "gstpoissonblend.h"
+
+#include <gst/video/gstvideometa.h>
+#include <gst/video/video.h>
+
+#include <chmm/mouth_tracker.h>
+#include <chmm/poisson.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <exception>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+GST_DEBUG_CATEGORY_STATIC(gst_poisson_blend_debug);
+#define GST_CAT_DEFAULT gst_poisson_blend_debug
+
+typedef enum {
+  GST_POISSON_BLEND_PLACEMENT_AUTO,
+  GST_POISSON_BLEND_PLACEMENT_FIXED,
+} GstPoissonBlendPlacement;
+
+#define DEFAULT_PLACEMENT GST_POISSON_BLEND_PLACEMENT_AUTO
+#define DEFAULT_X 0
+#define DEFAULT_Y 0
+#define DEFAULT_SCALE 1.0
+#define DEFAULT_MARGIN 2
+
+enum {
+  PROP_0,
+  PROP_PLACEMENT,
+  PROP_X,
+  PROP_Y,
+  PROP_SCALE,
+  PROP_MARGIN,
+};
+
+#define GST_TYPE_POISSON_BLEND_PLACEMENT (gst_poisson_blend_placement_get_type())
+static GType gst_poisson_blend_placement_get_type(void) {
+  static GType type = 0;
+  static const GEnumValue values[] = {
+      {GST_POISSON_BLEND_PLACEMENT_AUTO, "From the background's mouth ROI meta (mouthtrack)",
+       "auto"},
+      {GST_POISSON_BLEND_PLACEMENT_FIXED, "At x, y, scaled by scale, unrotated", "fixed"},
+      {0, nullptr, nullptr},
+  };
+  if (g_once_init_enter(&type)) {
+    GType t = g_enum_register_static("GstPoissonBlendPlacement", values);
+    g_once_init_leave(&type, t);
+  }
+  return type;
+}
+
+static GstStaticPadTemplate background_template = GST_STATIC_PAD_TEMPLATE(
+    "background", GST_PAD_SINK, GST_PAD_ALWAYS,
+    GST_STATIC_CAPS("video/x-raw, format = (string) RGB, width = (int) [ 1, MAX ], "
+                    "height = (int) [ 1, MAX ], framerate = (fraction) [ 0/1, MAX ]"));
+
+static GstStaticPadTemplate mouth_template = GST_STATIC_PAD_TEMPLATE(
+    "mouth", GST_PAD_SINK, GST_PAD_ALWAYS,
+    GST_STATIC_CAPS("video/x-raw, format = (string) RGB, width = (int) [ 1, MAX ], "
+                    "height = (int) [ 1, MAX ], framerate = (fraction) 25/1"));
+
+static GstStaticPadTemplate src_template = GST_STATIC_PAD_TEMPLATE(
+    "src", GST_PAD_SRC, GST_PAD_ALWAYS,
+    GST_STATIC_CAPS("video/x-raw, format = (string) RGB, width = (int) [ 1, MAX ], "
+                    "height = (int) [ 1, MAX ], framerate = (fraction) [ 0/1, MAX ]"));
+
+struct GstPoissonBlendSettings {
+  GstPoissonBlendPlacement placement = DEFAULT_PLACEMENT;
+  int x = DEFAULT_X;
+  int y = DEFAULT_Y;
+  double scale = DEFAULT_SCALE;
+  int margin = DEFAULT_MARGIN;
+};
+
+// Where the crop goes: crop pixel (u, v) -> frame point m * (u, v, 1).
+struct GstPoissonBlendPlace {
+  cv::Matx23d m;
+};
+
+// Everything C++ the element owns, behind the one pointer made in init and deleted in finalize.
+struct GstPoissonBlendState {
+  // Property values; GST_OBJECT_LOCK guards them.
+  GstPoissonBlendSettings props;
+
+  // Streaming state: the aggregator's source pad thread's (caps from the sink pads' threads, under
+  // GST_OBJECT_LOCK).
+  GstVideoInfo bg_info;
+  GstVideoInfo mouth_info;
+  bool have_bg_info = false;
+  bool have_mouth_info = false;
+  GstBuffer* mouth = nullptr;  // the held mouth frame
+  std::optional<GstPoissonBlendPlace> last_place;
+  // The solver of the last mask, and that mask (patch-sized bytes).
+  std::unique_ptr<chmm::PoissonSolver> solver;
+  std::vector<uint8_t> solver_mask;
+  int solver_w = 0, solver_h = 0;
+  std::vector<uint8_t> patch, mask, crop_mask;
+
+  void Reset() {
+    gst_clear_buffer(&mouth);
+    last_place.reset();
+    solver.reset();
+    solver_mask.clear();
+    solver_w = solver_h = 0;
+    have_bg_info = have_mouth_info = false;
+  }
+};
+
+struct _GstPoissonBlend {
+  GstAggregator parent;
+
+  GstAggregatorPad* background;
+  GstAggregatorPad* mouthpad;
+
+  GstPoissonBlendState* state;
+};
+
+#define gst_poisson_blend_parent_class parent_class
+G_DEFINE_TYPE(GstPoissonBlend, gst_poisson_blend, GST_TYPE_AGGREGATOR);
+GST_ELEMENT_REGISTER_DEFINE(poissonblend, "poissonblend", GST_RANK_NONE, GST_TYPE_POISSON_BLEND);
+
+static void gst_poisson_blend_finalize(GObject* object);
+static void gst_poisson_blend_set_property(GObject* object, guint prop_id, const GValue* value,
+                                           GParamSpec* pspec);
+static void gst_poisson_blend_get_property(GObject* object, guint prop_id, GValue* value,
+                                           GParamSpec* pspec);
+static GstFlowReturn gst_poisson_blend_aggregate(GstAggregator* agg, gboolean timeout);
+static gboolean gst_poisson_blend_sink_event(GstAggregator* agg, GstAggregatorPad* pad,
+                                             GstEvent* event);
+static GstFlowReturn gst_poisson_blend_update_src_caps(GstAggregator* agg, GstCaps* caps,
+                                                       GstCaps** ret);
+static gboolean gst_poisson_blend_start(GstAggregator* agg);
+static gboolean gst_poisson_blend_stop(GstAggregator* agg);
+static GstFlowReturn gst_poisson_blend_flush(GstAggregator* agg);
+
+static void gst_poisson_blend_class_init(GstPoissonBlendClass* klass) {
+  GObjectClass* gobject_class = G_OBJECT_CLASS(klass);
+  GstElementClass* element_class = GST_ELEMENT_CLASS(klass);
+  GstAggregatorClass* agg_class = GST_AGGREGATOR_CLASS(klass);
+  const GParamFlags flags = static_cast<GParamFlags>(G_PARAM_READWRITE | G_PARAM_STATIC_STRINGS |
+                                                     GST_PARAM_MUTABLE_PLAYING);
+
+  GST_DEBUG_CATEGORY_INIT(gst_poisson_blend_debug, "poissonblend", 0, "Poisson mouth blending");
+
+  gobject_class->set_property = gst_poisson_blend_set_property;
+  gobject_class->get_property = gst_poisson_blend_get_property;
+  gobject_class->finalize = gst_poisson_blend_finalize;
+
+  /**
+   * GstPoissonBlend:placement:
+   *
+   * Where the mouth goes: `auto` from the background's `mouth` ROI meta (mouthtrack's pose,
+   * the crop mapped back with rotation and scale), `fixed` at #GstPoissonBlend:x,
+   * #GstPoissonBlend:y scaled by #GstPoissonBlend:scale.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_PLACEMENT,
+      g_param_spec_enum("placement", "Placement", "Where the mouth goes",
+                        GST_TYPE_POISSON_BLEND_PLACEMENT, DEFAULT_PLACEMENT, flags));
+  /**
+   * GstPoissonBlend:x:
+   *
+   * With fixed placement, the background column of the scaled crop's left edge.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_X,
+      g_param_spec_int("x", "X", "Fixed placement: left edge of the mouth in the background",
+                       G_MININT, G_MAXINT, DEFAULT_X, flags));
+  /**
+   * GstPoissonBlend:y:
+   *
+   * With fixed placement, the background row of the scaled crop's top edge.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_Y,
+      g_param_spec_int("y", "Y", "Fixed placement: top edge of the mouth in the background",
+                       G_MININT, G_MAXINT, DEFAULT_Y, flags));
+  /**
+   * GstPoissonBlend:scale:
+   *
+   * With fixed placement, background pixels per mouth pixel.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_SCALE,
+      g_param_spec_double("scale", "Scale", "Fixed placement: background pixels per mouth pixel",
+                          0.01, 100.0, DEFAULT_SCALE, flags));
+  /**
+   * GstPoissonBlend:margin:
+   *
+   * Mouth pixels between the crop's edge and the blending ellipse, so that the seam lies on skin
+   * rather than on the crop's border.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_MARGIN,
+      g_param_spec_int("margin", "Margin",
+                       "Mouth pixels between the crop's edge and the blending ellipse", 0, 1000,
+                       DEFAULT_MARGIN, flags));
+
+  gst_element_class_add_static_pad_template_with_gtype(element_class, &background_template,
+                                                       GST_TYPE_AGGREGATOR_PAD);
+  gst_element_class_add_static_pad_template_with_gtype(element_class, &mouth_template,
+                                                       GST_TYPE_AGGREGATOR_PAD);
+  gst_element_class_add_static_pad_template_with_gtype(element_class, &src_template,
+                                                       GST_TYPE_AGGREGATOR_PAD);
+  gst_element_class_set_static_metadata(
+      element_class, "Poisson mouth blending", "Filter/Editor/Video/Compositor",
+      "Blends the synthesized mouth into the background face video by Poisson image editing "
+      "(Xie & Liu 2007)",
+      "The chmm authors");
+
+  agg_class->aggregate = GST_DEBUG_FUNCPTR(gst_poisson_blend_aggregate);
+  agg_class->sink_event = GST_DEBUG_FUNCPTR(gst_poisson_blend_sink_event);
+  agg_class->update_src_caps = GST_DEBUG_FUNCPTR(gst_poisson_blend_update_src_caps);
+  agg_class->start = GST_DEBUG_FUNCPTR(gst_poisson_blend_start);
+  agg_class->stop = GST_DEBUG_FUNCPTR(gst_poisson_blend_stop);
+  agg_class->flush = GST_DEBUG_FUNCPTR(gst_poisson_blend_flush);
+
+  gst_type_mark_as_plugin_api(GST_TYPE_POISSON_BLEND_PLACEMENT, static_cast<GstPluginAPIFlags>(0));
+}
+
+static GstAggregatorPad* gst_poisson_blend_add_pad(GstPoissonBlend* self,
+                                                   GstStaticPadTemplate* templ) {
+  GstPadTemplate* pad_templ =
+      gst_element_class_get_pad_template(GST_ELEMENT_GET_CLASS(self), templ->name_template);
+  GstAggregatorPad* pad =
+      GST_AGGREGATOR_PAD(g_object_new(GST_TYPE_AGGREGATOR_PAD, "name", templ->name_template,
+                                      "direction", GST_PAD_SINK, "template", pad_templ, nullptr));
+  gst_element_add_pad(GST_ELEMENT(self), GST_PAD(pad));
+  return pad;
+}
+
+static void gst_poisson_blend_init(GstPoissonBlend* self) {
+  self->state = new GstPoissonBlendState();
+  self->background = gst_poisson_blend_add_pad(self, &background_template);
+  self->mouthpad = gst_poisson_blend_add_pad(self, &mouth_template);
+}
+
+static void gst_poisson_blend_finalize(GObject* object) {
+  GstPoissonBlend* self = GST_POISSON_BLEND(object);
+
+  if (self->state) self->state->Reset();
+  delete self->state;
+  self->state = nullptr;
+
+  G_OBJECT_CLASS(parent_class)->finalize(object);
+}
+
+static void gst_poisson_blend_set_property(GObject* object, guint prop_id, const GValue* value,
+                                           GParamSpec* pspec) {
+  GstPoissonBlend* self = GST_POISSON_BLEND(object);
+  GstPoissonBlendSettings& p = self->state->props;
+
+  GST_OBJECT_LOCK(self);
+  switch (prop_id) {
+    case PROP_PLACEMENT:
+      p.placement = static_cast<GstPoissonBlendPlacement>(g_value_get_enum(value));
+      break;
+    case PROP_X:
+      p.x = g_value_get_int(value);
+      break;
+    case PROP_Y:
+      p.y = g_value_get_int(value);
+      break;
+    case PROP_SCALE:
+      p.scale = g_value_get_double(value);
+      break;
+    case PROP_MARGIN:
+      p.margin = g_value_get_int(value);
+      break;
+    default:
+      G_OBJECT_WARN_INVALID_PROPERTY_ID(object, prop_id, pspec);
+      break;
+  }
+  GST_OBJECT_UNLOCK(self);
+}
+
+static void gst_poisson_blend_get_property(GObject* object, guint prop_id, GValue* value,
+                                           GParamSpec* pspec) {
+  GstPoissonBlend* self = GST_POISSON_BLEND(object);
+  const GstPoissonBlendSettings& p = self->state->props;
+
+  GST_OBJECT_LOCK(self);
+  switch (prop_id) {
+    case PROP_PLACEMENT:
+      g_value_set_enum(value, p.placement);
+      break;
+    case PROP_X:
+      g_value_set_int(value, p.x);
+      break;
+    case PROP_Y:
+      g_value_set_int(value, p.y);
+      break;
+    case PROP_SCALE:
+      g_value_set_double(value, p.scale);
+      break;
+    case PROP_MARGIN:
+      g_value_set_int(value, p.margin);
+      break;
+    default:
+      G_OBJECT_WARN_INVALID_PROPERTY_ID(object, prop_id, pspec);
+      break;
+  }
+  GST_OBJECT_UNLOCK(self);
+}
+
+static GstPoissonBlendSettings gst_poisson_blend_get_settings(GstPoissonBlend* self) {
+  GST_OBJECT_LOCK(self);
+  GstPoissonBlendSettings s = self->state->props;
+  GST_OBJECT_UNLOCK(self);
+  return s;
+}
+
+static gboolean gst_poisson_blend_start(GstAggregator* agg) {
+  GstPoissonBlend* self = GST_POISSON_BLEND(agg);
+  GST_OBJECT_LOCK(self);
+  self->state->Reset();
+  GST_OBJECT_UNLOCK(self);
+  return TRUE;
+}
+
+static gboolean gst_poisson_blend_stop(GstAggregator* agg) { return gst_poisson_blend_start(agg); }
+
+static GstFlowReturn gst_poisson_blend_flush(GstAggregator* agg) {
+  GstPoissonBlend* self = GST_POISSON_BLEND(agg);
+  gst_clear_buffer(&self->state->mouth);
+  self->state->last_place.reset();
+  return GST_FLOW_OK;
+}
+
+static std::string gst_poisson_blend_describe_caps(GstCaps* caps) {
+  gchar* s = gst_caps_to_string(caps);
+  std::string out = s ? s : "(null)";
+  g_free(s);
+  return out;
+}
+
+static gboolean gst_poisson_blend_sink_event(GstAggregator* agg, GstAggregatorPad* pad,
+                                             GstEvent* event) {
+  GstPoissonBlend* self = GST_POISSON_BLEND(agg);
+  GstPoissonBlendState* st = self->state;
+  const bool is_bg = pad == self->background;
+
+  switch (GST_EVENT_TYPE(event)) {
+    case GST_EVENT_CAPS: {
+      GstCaps* caps;
+      GstVideoInfo info;
+      gst_event_parse_caps(event, &caps);
+      if (!gst_video_info_from_caps(&info, caps) ||
+          GST_VIDEO_INFO_FORMAT(&info) != GST_VIDEO_FORMAT_RGB) {
+        GST_ELEMENT_ERROR(
+            self, STREAM, FORMAT,
+            ("poissonblend %s pad needs RGB video, got %s", is_bg ? "background" : "mouth",
+             gst_poisson_blend_describe_caps(caps).c_str()),
+            (nullptr));
+        gst_event_unref(event);
+        return FALSE;
+      }
+      GST_OBJECT_LOCK(self);
+      if (is_bg) {
+        st->bg_info = info;
+        st->have_bg_info = true;
+      } else {
+        st->mouth_info = info;
+        st->have_mouth_info = true;
+      }
+      GST_OBJECT_UNLOCK(self);
+      if (is_bg) gst_aggregator_set_src_caps(agg, caps);
+      gst_event_unref(event);
+      return TRUE;
+    }
+    case GST_EVENT_SEGMENT:
+      // The output's segment is the background's: its timestamps pass through.
+      if (is_bg) {
+        const GstSegment* segment;
+        gst_event_parse_segment(event, &segment);
+        gst_aggregator_update_segment(agg, segment);
+      }
+      break;
+    default:
+      break;
+  }
+  return GST_AGGREGATOR_CLASS(parent_class)->sink_event(agg, pad, event);
+}
+
+static GstFlowReturn gst_poisson_blend_update_src_caps(GstAggregator* agg, GstCaps* caps,
+                                                       GstCaps** ret) {
+  GstPoissonBlend* self = GST_POISSON_BLEND(agg);
+  GstCaps* bg = gst_pad_get_current_caps(GST_PAD(self->background));
+  if (!bg) return GST_AGGREGATOR_FLOW_NEED_DATA;
+  if (!gst_caps_can_intersect(bg, caps)) {
+    GST_ELEMENT_ERROR(self, CORE, NEGOTIATION,
+                      ("Downstream of poissonblend does not accept the background's caps %s",
+                       gst_poisson_blend_describe_caps(bg).c_str()),
+                      (nullptr));
+    gst_caps_unref(bg);
+    return GST_FLOW_NOT_NEGOTIATED;
+  }
+  *ret = bg;
+  return GST_FLOW_OK;
+}
+
+// The pose in a `mouth` ROI meta's `chmm/mouth` structure, if found.
+static bool gst_poisson_blend_read_meta(GstBuffer* buffer, chmm::MouthObservation* obs) {
+  gpointer iter = nullptr;
+  GstMeta* meta;
+  const GQuark mouth = g_quark_from_static_string("mouth");
+  while ((meta = gst_buffer_iterate_meta_filtered(buffer, &iter,
+                                                  GST_VIDEO_REGION_OF_INTEREST_META_API_TYPE))) {
+    auto* roi = reinterpret_cast<GstVideoRegionOfInterestMeta*>(meta);
+    if (roi->roi_type != mouth) continue;
+    GstStructure* s = gst_video_region_of_interest_meta_get_param(roi, "chmm/mouth");
+    gboolean found = FALSE;
+    if (!s || !gst_structure_get_boolean(s, "found", &found) || !found) return false;
+    if (!gst_structure_get_double(s, "centre-x", &obs->centre.x) ||
+        !gst_structure_get_double(s, "centre-y", &obs->centre.y) ||
+        !gst_structure_get_double(s, "angle", &obs->angle_rad) ||
+        !gst_structure_get_double(s, "scale", &obs->scale) || !(obs->scale > 0.0)) {
+      return false;
+    }
+    return true;
+  }
+  return false;
+}
+
+// The crop -> frame map chmm::ExtractMouthCrop cuts the crop with (its inverse), for a crop of
+// w x h pixels spanning the tracker's crop extent.
+static cv::Matx23d gst_poisson_blend_pose_map(const chmm::MouthObservation& obs, int w, int h) {
+  const chmm::CropSpec spec;
+  const double k = obs.scale * spec.extent / w;
+  const double c = std::cos(obs.angle_rad) * k, s = std::sin(obs.angle_rad) * k;
+  const double u0 = (w - 1) / 2.0, v0 = (h - 1) / 2.0;
+  return cv::Matx23d(c, -s, obs.centre.x - c * u0 + s * v0,  //
+                     s, c, obs.centre.y - s * u0 - c * v0);
+}
+
+// Blends the held mouth into `frame` (writable, mapped) at `place`. Returns false (frame
+// untouched) when the warped mask does not lie inside the frame.
+static bool gst_poisson_blend_blend(GstPoissonBlend* self, GstVideoFrame* frame,
+                                    GstVideoFrame* mouth, const cv::Matx23d& m, int margin) {
+  GstPoissonBlendState* st = self->state;
+  const int mw = GST_VIDEO_FRAME_WIDTH(mouth), mh = GST_VIDEO_FRAME_HEIGHT(mouth);
+  const int fw = GST_VIDEO_FRAME_WIDTH(frame), fh = GST_VIDEO_FRAME_HEIGHT(frame);
+
+  // The patch: the frame-pixel box around the warped crop, one pixel more on each side.
+  double xmin = 1e300, xmax = -1e300, ymin = 1e300, ymax = -1e300;
+  for (double u : {-0.5, mw - 0.5}) {
+    for (double v : {-0.5, mh - 0.5}) {
+      const double x = m(0, 0) * u + m(0, 1) * v + m(0, 2);
+      const double y = m(1, 0) * u + m(1, 1) * v + m(1, 2);
+      xmin = std::min(xmin, x), xmax = std::max(xmax, x);
+      ymin = std::min(ymin, y), ymax = std::max(ymax, y);
+    }
+  }
+  if (!(xmax - xmin < 4.0 * fw + 16) || !(ymax - ymin < 4.0 * fh + 16)) return false;
+  const int px = static_cast<int>(std::floor(xmin)) - 1,
+            py = static_cast<int>(std::floor(ymin)) - 1;
+  const int pw = static_cast<int>(std::ceil(xmax)) + 1 - px + 1;
+  const int ph = static_cast<int>(std::ceil(ymax)) + 1 - py + 1;
+  if (pw < 3 || ph < 3) return false;
+  cv::Matx23d mp = m;
+  mp(0, 2) -= px;
+  mp(1, 2) -= py;
+
+  // The ellipse inscribed in the crop, `margin` pixels in from its edge.
+  st->crop_mask.assign(static_cast<size_t>(mw) * mh, 0);
+  const double a = mw / 2.0 - margin, b = mh / 2.0 - margin;
+  if (a > 0.0 && b > 0.0) {
+    for (int v = 0; v < mh; ++v) {
+      for (int u = 0; u < mw; ++u) {
+        const double dx = (u + 0.5 - mw / 2.0) / a, dy = (v + 0.5 - mh / 2.0) / b;
+        if (dx * dx + dy * dy <= 1.0) st->crop_mask[static_cast<size_t>(v) * mw + u] = 255;
+      }
+    }
+  }
+  st->patch.assign(static_cast<size_t>(pw) * ph * 3, 0);
+  st->mask.assign(static_cast<size_t>(pw) * ph, 0);
+  const cv::Mat src(mh, mw, CV_8UC3, GST_VIDEO_FRAME_PLANE_DATA(mouth, 0),
+                    static_cast<size_t>(GST_VIDEO_FRAME_PLANE_STRIDE(mouth, 0)));
+  cv::Mat patch(ph, pw, CV_8UC3, st->patch.data());
+  cv::warpAffine(src, patch, mp, patch.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  const cv::Mat crop_mask(mh, mw, CV_8UC1, st->crop_mask.data());
+  cv::Mat mask(ph, pw, CV_8UC1, st->mask.data());
+  cv::warpAffine(crop_mask, mask, mp, mask.size(), cv::INTER_NEAREST, cv::BORDER_CONSTANT);
+
+  // One solver a distinct mask: a fixed placement keeps one; auto rebuilds when the warp changes.
+  if (!st->solver || st->solver_w != pw || st->solver_h != ph || st->solver_mask != st->mask) {
+    const auto t0 = std::chrono::steady_clock::now();
+    st->solver = std::make_unique<chmm::PoissonSolver>(st->mask.data(), pw, ph, pw);
+    st->solver_mask = st->mask;
+    st->solver_w = pw;
+    st->solver_h = ph;
+    GST_LOG_OBJECT(
+        self, "solver for a %dx%d mask, %d boundary pixels: %.2f ms", pw, ph,
+        st->solver->BoundaryCount(),
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  if (st->solver->InsideCount() == 0) return true;
+  if (!st->solver->Fits(fw, fh, px, py)) {
+    GST_DEBUG_OBJECT(self, "mouth at (%d, %d) %dx%d does not fit in %dx%d: frame passed", px, py,
+                     pw, ph, fw, fh);
+    return false;
+  }
+  uint8_t* data = static_cast<uint8_t*>(GST_VIDEO_FRAME_PLANE_DATA(frame, 0));
+  const int stride = GST_VIDEO_FRAME_PLANE_STRIDE(frame, 0);
+  st->solver->Clone(data, fw, fh, stride, st->patch.data(), pw * 3, 3, px, py, data, stride);
+  return true;
+}
+
+static GstClockTime gst_poisson_blend_running_time(GstAggregatorPad* pad, GstBuffer* buffer) {
+  if (!GST_BUFFER_PTS_IS_VALID(buffer)) return GST_CLOCK_TIME_NONE;
+  return gst_segment_to_running_time(&pad->segment, GST_FORMAT_TIME, GST_BUFFER_PTS(buffer));
+}
+
+static GstFlowReturn gst_poisson_blend_aggregate(GstAggregator* agg, gboolean /*timeout*/) {
+  GstPoissonBlend* self = GST_POISSON_BLEND(agg);
+  GstPoissonBlendState* st = self->state;
+
+  GstBuffer* bg = gst_aggregator_pad_peek_buffer(self->background);
+  if (!bg) {
+    if (gst_aggregator_pad_is_eos(self->background)) return GST_FLOW_EOS;
+    return GST_AGGREGATOR_FLOW_NEED_DATA;
+  }
+  const GstClockTime bg_time = gst_poisson_blend_running_time(self->background, bg);
+
+  // Take every mouth frame not after the background's; with none queued and the mouth stream
+  // still going, wait for one to know whether it is due.
+  while (GstBuffer* next = gst_aggregator_pad_peek_buffer(self->mouthpad)) {
+    const GstClockTime t = gst_poisson_blend_running_time(self->mouthpad, next);
+    if (GST_CLOCK_TIME_IS_VALID(bg_time) && GST_CLOCK_TIME_IS_VALID(t) && t > bg_time) {
+      gst_buffer_unref(next);
+      break;
+    }
+    gst_buffer_unref(next);
+    gst_buffer_replace(&st->mouth, nullptr);
+    st->mouth = gst_aggregator_pad_pop_buffer(self->mouthpad);
+    if (!gst_aggregator_pad_has_buffer(self->mouthpad) &&
+        !gst_aggregator_pad_is_eos(self->mouthpad)) {
+      gst_buffer_unref(bg);
+      return GST_AGGREGATOR_FLOW_NEED_DATA;
+    }
+  }
+  if (!gst_aggregator_pad_has_buffer(self->mouthpad) &&
+      !gst_aggregator_pad_is_eos(self->mouthpad)) {
+    gst_buffer_unref(bg);
+    return GST_AGGREGATOR_FLOW_NEED_DATA;
+  }
+  gst_buffer_unref(bg);
+  bg = gst_aggregator_pad_pop_buffer(self->background);
+
+  GST_OBJECT_LOCK(self);
+  const bool have_info = st->have_bg_info && st->have_mouth_info;
+  const GstVideoInfo bg_info = st->bg_info;
+  const GstVideoInfo mouth_info = st->mouth_info;
+  GST_OBJECT_UNLOCK(self);
+  const GstPoissonBlendSettings s = gst_poisson_blend_get_settings(self);
+
+  // The placement for this frame.
+  std::optional<cv::Matx23d> m;
+  if (st->mouth && have_info) {
+    const int mw = GST_VIDEO_INFO_WIDTH(&mouth_info), mh = GST_VIDEO_INFO_HEIGHT(&mouth_info);
+    if (s.placement == GST_POISSON_BLEND_PLACEMENT_FIXED) {
+      m = cv::Matx23d(s.scale, 0.0, s.x + 0.5 * s.scale - 0.5, 0.0, s.scale,
+                      s.y + 0.5 * s.scale - 0.5);
+    } else {
+      chmm::MouthObservation obs;
+      if (gst_poisson_blend_read_meta(bg, &obs)) {
+        st->last_place = GstPoissonBlendPlace{gst_poisson_blend_pose_map(obs, mw, mh)};
+      }
+      if (st->last_place) m = st->last_place->m;
+    }
+  }
+
+  GstFlowReturn ret = GST_FLOW_OK;
+  if (m) {
+    bg = gst_buffer_make_writable(bg);
+    GstVideoFrame frame, mouth;
+    if (!gst_video_frame_map(&frame, &bg_info, bg, GST_MAP_READWRITE)) {
+      GST_ELEMENT_ERROR(self, STREAM, FAILED, ("Could not map a background frame"), (nullptr));
+      gst_buffer_unref(bg);
+      return GST_FLOW_ERROR;
+    }
+    if (!gst_video_frame_map(&mouth, &mouth_info, st->mouth, GST_MAP_READ)) {
+      gst_video_frame_unmap(&frame);
+      GST_ELEMENT_ERROR(self, STREAM, FAILED, ("Could not map a mouth frame"), (nullptr));
+      gst_buffer_unref(bg);
+      return GST_FLOW_ERROR;
+    }
+    std::string what;
+    bool placed = true;
+    try {
+      placed = gst_poisson_blend_blend(self, &frame, &mouth, *m, s.margin);
+    } catch (const std::exception& e) {
+      what = e.what();
+    }
+    gst_video_frame_unmap(&mouth);
+    gst_video_frame_unmap(&frame);
+    if (!what.empty()) {
+      GST_ELEMENT_ERROR(self, LIBRARY, FAILED, ("Poisson blending failed: %s", what.c_str()),
+                        (nullptr));
+      gst_buffer_unref(bg);
+      return GST_FLOW_ERROR;
+    }
+    if (!placed && s.placement == GST_POISSON_BLEND_PLACEMENT_FIXED) {
+      GST_ELEMENT_ERROR(
+          self, LIBRARY, SETTINGS,
+          ("The %dx%d mouth at x=%d y=%d scale=%g does not lie inside the %dx%d "
+           "background",
+           GST_VIDEO_INFO_WIDTH(&mouth_info), GST_VIDEO_INFO_HEIGHT(&mouth_info), s.x, s.y, s.scale,
+           GST_VIDEO_INFO_WIDTH(&bg_info), GST_VIDEO_INFO_HEIGHT(&bg_info)),
+          (nullptr));
+      gst_buffer_unref(bg);
+      return GST_FLOW_ERROR;
+    }
+  }
+
+  if (GST_BUFFER_PTS_IS_VALID(bg)) {
+    GST_AGGREGATOR_PAD(agg->srcpad)->segment.position =
+        GST_BUFFER_PTS(bg) + (GST_BUFFER_DURATION_IS_VALID(bg) ? GST_BUFFER_DURATION(bg) : 0);
+  }
+  ret = gst_aggregator_finish_buffer(agg, bg);
+  return ret;
+}
