@@ -574,6 +574,27 @@ struct TimingCase {
   int fps;
 };
 
+// Both output rates, for the parameterised suites.
+auto BothRates() {
+  return ::testing::Values(
+      TimingCase{"At100", nullptr, 100},
+      TimingCase{"At25", "application/x-chmm-visual, framerate=(fraction)25/1", 25});
+}
+std::string RateName(const ::testing::TestParamInfo<TimingCase>& info) { return info.param.name; }
+
+// What the library gives for the frames `f` in one piece, with the test bundle's recogniser and
+// ph-vi-chmm (its visual mixtures merged when asked): what the element must reproduce.
+chmm::SegmentResult LibraryConversion(const std::vector<float>& f, bool merge_visual = false) {
+  const chmm::Bundle bundle = chmm::LoadBundle(BundleDir());
+  const chmm::Recognizer recognizer(bundle.recognition, bundle.Bigram(), bundle.Pronunciations());
+  chmm::AvModel system = bundle.System("ph-vi-chmm");
+  if (merge_visual) chmm::MergeAvMixtures(&system, chmm::Feature::kVisual);
+  const Eigen::MatrixXf audio =
+      Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+          f.data(), NumFrames(f), kAudioDim);
+  return chmm::ConvertUtterance(system, recognizer, audio, chmm::StreamConverterOptions());
+}
+
 class ChmmConvertTiming : public ChmmConvertTest,
                           public ::testing::WithParamInterface<TimingCase> {};
 
@@ -596,13 +617,7 @@ TEST_P(ChmmConvertTiming, OneBufferPerFrameFromANonZeroBase) {
   ExpectRun(out, base, c.fps);
 
   // The library on the same frames.
-  const chmm::Bundle bundle = chmm::LoadBundle(BundleDir());
-  const chmm::Recognizer recognizer(bundle.recognition, bundle.Bigram(), bundle.Pronunciations());
-  const Eigen::MatrixXf audio =
-      Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
-          f.data(), n, kAudioDim);
-  const chmm::SegmentResult want = chmm::ConvertUtterance(bundle.System("ph-vi-chmm"), recognizer,
-                                                          audio, chmm::StreamConverterOptions());
+  const chmm::SegmentResult want = LibraryConversion(f);
   for (size_t j = 0; j < out.size(); j++) {
     const int64_t t = static_cast<int64_t>(j) * step;
     for (int i = 0; i < kVisualDim; i++) ASSERT_EQ(out[j].values[i], want.visual(t, i)) << j;
@@ -617,12 +632,7 @@ TEST_P(ChmmConvertTiming, OneBufferPerFrameFromANonZeroBase) {
   EXPECT_EQ(msgs[0].end, base + n * kFrame);
 }
 
-INSTANTIATE_TEST_SUITE_P(
-    Rates, ChmmConvertTiming,
-    ::testing::Values(TimingCase{"At100", nullptr, 100},
-                      TimingCase{"At25", "application/x-chmm-visual, framerate=(fraction)25/1",
-                                 25}),
-    [](const auto& info) { return std::string(info.param.name); });
+INSTANTIATE_TEST_SUITE_P(Rates, ChmmConvertTiming, BothRates(), RateName);
 
 TEST_F(ChmmConvertTest, WithoutTimestampsTheRunStartsAtTheSegmentStart) {
   GstPtr<GstElement> el = Element();
@@ -732,15 +742,7 @@ TEST_F(ChmmConvertTest, MergeVisualMixturesConvertsWithTheMergedModel) {
   ASSERT_TRUE(PushEvent(h.get(), gst_event_new_eos()));
   const std::vector<OutFrame> out = PullAll(h.get());
   ASSERT_EQ(static_cast<int64_t>(out.size()), n);
-  const chmm::Bundle bundle = chmm::LoadBundle(BundleDir());
-  const chmm::Recognizer recognizer(bundle.recognition, bundle.Bigram(), bundle.Pronunciations());
-  chmm::AvModel merged = bundle.System("ph-vi-chmm");
-  chmm::MergeAvMixtures(&merged, chmm::Feature::kVisual);
-  const Eigen::MatrixXf audio =
-      Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
-          f.data(), n, kAudioDim);
-  const chmm::SegmentResult want =
-      chmm::ConvertUtterance(merged, recognizer, audio, chmm::StreamConverterOptions());
+  const chmm::SegmentResult want = LibraryConversion(f, /*merge_visual=*/true);
   for (size_t t = 0; t < out.size(); t++) {
     for (int i = 0; i < kVisualDim; i++) ASSERT_EQ(out[t].values[i], want.visual(t, i)) << t;
   }
@@ -801,12 +803,7 @@ TEST_P(ChmmConvertDrain, EosDrainsEveryFrame) {
   EXPECT_TRUE(eos);
 }
 
-INSTANTIATE_TEST_SUITE_P(
-    Rates, ChmmConvertDrain,
-    ::testing::Values(TimingCase{"At100", nullptr, 100},
-                      TimingCase{"At25", "application/x-chmm-visual, framerate=(fraction)25/1",
-                                 25}),
-    [](const auto& info) { return std::string(info.param.name); });
+INSTANTIATE_TEST_SUITE_P(Rates, ChmmConvertDrain, BothRates(), RateName);
 
 TEST_F(ChmmConvertTest, GapAndDiscontEndTheRun) {
   GstPtr<GstElement> el = Element();

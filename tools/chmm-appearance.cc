@@ -237,18 +237,7 @@ int main(int argc, char** argv) {
         for (int j = 0; j < size; ++j) m(i, j) = held_out[i].rgb[j];
       }
       const Eigen::MatrixXf feat = model.Project(m);
-      double resid = 0.0, total = 0.0;
-      std::vector<float> rec(size);
-      for (int i = 0; i < n; ++i) {
-        model.Expand(feat.row(i).transpose(), nullptr, rec.data());
-        for (int j = 0; j < size; ++j) {
-          const int c = j % 3, p = j / 3;
-          const double x = m(i, j), mu = model.Channel(c).mean[p];
-          resid += (x - rec[j]) * (x - rec[j]);
-          total += (x - mu) * (x - mu);
-        }
-      }
-      const double vp = 1.0 - resid / total;
+      const double vp = model.VariancePreservedOn(m);
       const double psnr = model.ReconstructionPsnr(m);
       std::printf("held-out (%s, %zu sentences, %d crops, %lld frames without a mouth): variance preserved %.4f, PSNR %.2f dB\n",
                   eval.c_str(), eids.size(), n, static_cast<long long>(emissed), vp, psnr);

@@ -12,6 +12,7 @@
 #include "chmm/htk.h"
 #include "chmm/mfcc.h"
 #include "chmm/recognizer.h"
+#include "chmm/resample.h"
 #include "chmm/stream_converter.h"
 #include "chmm/units.h"
 #include "cli.h"
@@ -101,18 +102,14 @@ int Run(const Args& a) {
     HtkFeatures f;
     f.dim = system.visual_dim;
     f.parm_kind = ParmKindFromName("USER");
-    if (a.rate == 25) {
-      f.sample_period = 400000;
-      for (int64_t k = 0; 4 * k < frames; ++k) {
-        const Eigen::RowVectorXf row = visual.row(4 * k);
-        f.data.insert(f.data.end(), row.data(), row.data() + row.size());
-        ++f.frames;
-      }
-    } else {
-      f.frames = frames;
-      const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rm = visual;
-      f.data.assign(rm.data(), rm.data() + rm.size());
-    }
+    // 25 Hz: video frame k is frame 4k (resample.h), for every video frame the audio spans.
+    const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rm =
+        a.rate == 25
+            ? AudioToVideoRate(visual, ResampledLength(frames, kAudioFrameRate, kVideoFrameRate))
+            : visual;
+    f.sample_period = a.rate == 25 ? 400000 : 100000;
+    f.frames = rm.rows();
+    f.data.assign(rm.data(), rm.data() + rm.size());
     WriteHtk(a.visual, f);
   }
   if (!a.timings.empty()) WriteFileAtomic(a.timings, TimingsJson(phones, visemes) + "\n");

@@ -24,6 +24,7 @@
 #include "chmm/fileutil.h"
 #include "chmm/parallel.h"
 #include "chmm/recognizer.h"
+#include "chmm/resample.h"
 #include "chmm/stream_converter.h"
 #include "chmm/training.h"
 #include "chmm/units.h"
@@ -78,15 +79,6 @@ double ThreadCpuSeconds() {
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
-// 100 Hz rows sampled at the video frames (resample.h's convention: video frame k = frame 4k).
-Eigen::MatrixXf AtVideoRate(const Eigen::MatrixXf& x, int video_frames) {
-  Eigen::MatrixXf out(video_frames, x.cols());
-  for (int k = 0; k < video_frames; ++k) {
-    out.row(k) = x.row(std::min<Eigen::Index>(4 * k, x.rows() - 1));
-  }
-  return out;
-}
-
 // What one sentence gives, at 25 Hz.
 struct SentenceResult {
   std::string id;
@@ -105,10 +97,15 @@ std::string Num(double v) {
   return buf;
 }
 
+// The mean correlation of the first three coefficients (red 1-3), where most of the mouth's shape
+// is.
+double FirstThree(const chmm::ScoreAccumulator& acc) {
+  return (acc.Correlation(0) + acc.Correlation(1) + acc.Correlation(2)) / 3.0;
+}
+
 std::string ScoresJson(const chmm::ScoreAccumulator& acc) {
   const chmm::Scores s = acc.Result();
-  double first3 = 0.0;
-  for (int i = 0; i < 3; ++i) first3 += acc.Correlation(i) / 3.0;
+  const double first3 = FirstThree(acc);
   return "{\"amse\": " + Num(s.amse) + ", \"acc\": " + Num(s.acc) +
          ", \"acc_first_three\": " + Num(first3) +
          ", \"first_coefficient_correlation\": " + Num(acc.Correlation(0)) + "}";
@@ -181,7 +178,7 @@ int Run(const Args& a) {
           }
         }
         const int video = fe.video_frames;
-        r.actual = AtVideoRate(tools::VisualFeatures(bundle.appearance, fe), video);
+        r.actual = AudioToVideoRate(tools::VisualFeatures(bundle.appearance, fe), video);
         r.audio_seconds = fe.mfcc.rows() / 100.0;
 
         const double c0 = ThreadCpuSeconds();
@@ -193,7 +190,7 @@ int Run(const Args& a) {
           const double c1 = ThreadCpuSeconds();
           const SegmentResult s = ConvertRecognized(*m, fe.mfcc, rec, a.conv);
           if (m == chmm_system) r.cpu_seconds = recognition_cpu + ThreadCpuSeconds() - c1;
-          r.predicted[m->name] = AtVideoRate(s.visual, video);
+          r.predicted[m->name] = AudioToVideoRate(s.visual, video);
           r.objective[m->name] = s.objective;
           r.iterations[m->name] = s.iterations;
         }
@@ -201,7 +198,8 @@ int Run(const Args& a) {
         // conversion from the reference phonemes (a perfect recogniser).
         StreamConverterOptions vo = a.conv;
         vo.viterbi_only = true;
-        r.viterbi = AtVideoRate(ConvertRecognized(*chmm_system, fe.mfcc, rec, vo).visual, video);
+        r.viterbi =
+            AudioToVideoRate(ConvertRecognized(*chmm_system, fe.mfcc, rec, vo).visual, video);
         if (ref.phoneme_starts.size() == ref.phonemes.size() + 1) {
           Recognition truth;
           truth.ok = true;
@@ -209,11 +207,11 @@ int Run(const Args& a) {
             truth.phones.push_back(
                 {ref.phonemes[k], ref.phoneme_starts[k], ref.phoneme_starts[k + 1]});
           }
-          r.reference_phones =
-              AtVideoRate(ConvertRecognized(*chmm_system, fe.mfcc, truth, a.conv).visual, video);
+          r.reference_phones = AudioToVideoRate(
+              ConvertRecognized(*chmm_system, fe.mfcc, truth, a.conv).visual, video);
           if (!oracle_means.empty()) {
             r.oracle = MovingAverage(
-                AtVideoRate(oracle_means.Lookup(ref.phonemes, ref.phoneme_starts), video), 3);
+                AudioToVideoRate(oracle_means.Lookup(ref.phonemes, ref.phoneme_starts), video), 3);
           }
         }
       } catch (const std::exception& e) {
@@ -297,30 +295,23 @@ int Run(const Args& a) {
   js << "  \"conversion_seconds\": " << Num(cpu_seconds) << ",\n";
   js << "  \"conversion_system\": \"" << chmm_system->name << "\",\n";
   js << "  \"frames\": " << frames << ",\n";
-  // How well the appearance model describes this folder's mouths.
+  // How well the appearance model describes this folder's mouths: every 5th frame of up to 50
+  // sentences spread over the list.
   {
-    double vp_resid = 0.0, vp_total = 0.0;
-    std::vector<uint8_t> all;
-    int64_t count = 0;
+    const int size = bundle.appearance.CropSize();
+    std::vector<float> sample;
     for (size_t i = 0; i < fes.size(); i += std::max<size_t>(1, fes.size() / 50)) {
       const tools::SentenceFrontEnd& fe = fes[i];
-      const int size = bundle.appearance.CropSize();
       for (int k = 0; k < fe.video_frames; k += 5) {
         const uint8_t* crop = fe.crops.data() + static_cast<size_t>(k) * size;
-        all.insert(all.end(), crop, crop + size);
-        ++count;
-        const Eigen::VectorXf f = bundle.appearance.Project(crop);
-        std::vector<float> rec(size);
-        bundle.appearance.Expand(f, nullptr, rec.data());
-        for (int j = 0; j < size; ++j) {
-          const double x = crop[j], mu = bundle.appearance.Channel(j % 3).mean[j / 3];
-          vp_resid += (x - rec[j]) * (x - rec[j]);
-          vp_total += (x - mu) * (x - mu);
-        }
+        sample.insert(sample.end(), crop, crop + size);
       }
     }
-    js << "  \"appearance\": {\"variance_preserved\": " << Num(1.0 - vp_resid / vp_total)
-       << ", \"psnr_db\": " << Num(bundle.appearance.ReconstructionPsnr(all.data(), count))
+    const Eigen::Index count = static_cast<Eigen::Index>(sample.size() / size);
+    const CropMatrix crops = Eigen::Map<const CropMatrix>(sample.data(), count, size);
+    js << "  \"appearance\": {\"variance_preserved\": "
+       << Num(bundle.appearance.VariancePreservedOn(crops))
+       << ", \"psnr_db\": " << Num(bundle.appearance.ReconstructionPsnr(crops))
        << ", \"crops\": " << count << "},\n";
   }
   js << "  \"elapsed_seconds\": "
@@ -328,21 +319,19 @@ int Run(const Args& a) {
      << "\n}\n";
   WriteFileAtomic(a.json, js.str());
 
-  auto first3 = [](const ScoreAccumulator& acc) {
-    return (acc.Correlation(0) + acc.Correlation(1) + acc.Correlation(2)) / 3.0;
-  };
   std::printf("%-14s %8s %8s %10s %10s %10s\n", "system", "AMSE", "ACC", "ACC(3-avg)", "ACC(1-3)",
               "r(coef 1)");
   for (const AvModel* m : systems) {
     const Scores s = raw[m->name].Result();
     std::printf("%-14s %8.3f %8.4f %10.4f %10.4f %10.4f\n", m->name.c_str(), s.amse, s.acc,
-                smoothed[m->name].Result().acc, first3(raw[m->name]), raw[m->name].Correlation(0));
+                smoothed[m->name].Result().acc, FirstThree(raw[m->name]),
+                raw[m->name].Correlation(0));
   }
   auto line = [&](const char* name, const ScoreAccumulator& acc) {
     const Scores s = acc.Result();
     if (s.frames > 0) {
-      std::printf("%-14s %8.3f %8.4f %10s %10.4f %10.4f\n", name, s.amse, s.acc, "", first3(acc),
-                  acc.Correlation(0));
+      std::printf("%-14s %8.3f %8.4f %10s %10.4f %10.4f\n", name, s.amse, s.acc, "",
+                  FirstThree(acc), acc.Correlation(0));
     }
   };
   line("oracle", oracle);
@@ -459,13 +448,7 @@ int main(int argc, char** argv) {
       } else if (arg == "--grammar") {
         a.conv.recognizer.grammar = chmm::tools::GrammarOption(v);
       } else if (arg == "--systems") {
-        std::stringstream ss(v);
-        std::string name;
-        while (std::getline(ss, name, ',')) {
-          chmm::FindSystem(name);  // throws naming the valid ones
-          a.systems.push_back(name);
-        }
-        if (a.systems.empty()) return Usage("--systems is empty");
+        for (const std::string& n : chmm::tools::SystemsOption(v)) a.systems.push_back(n);
       } else {
         return Usage("unknown option " + arg);
       }

@@ -436,12 +436,6 @@ int main(int argc, char** argv) {
     }
     if (i + 1 >= argc) return Usage(arg + " needs a value");
     const char* v = argv[++i];
-    auto need_int = [&](int lo, int hi, int* out) {
-      if (!chmm::tools::ParseInt(v, lo, hi, out)) {
-        throw std::invalid_argument(arg + " wants a whole number from " + std::to_string(lo) +
-                                    " to " + std::to_string(hi) + ", not '" + v + "'");
-      }
-    };
     try {
       if (arg == "--data") a.data = v;
       else if (arg == "--list") a.list = v;
@@ -452,13 +446,15 @@ int main(int argc, char** argv) {
       else if (arg == "--dict") a.dict = v;
       else if (arg == "--audio-data") a.audio_data = v;
       else if (arg == "--audio-list") a.audio_list = v;
-      else if (arg == "--limit") need_int(1, 1 << 30, &a.limit);
-      else if (arg == "--val-limit") need_int(1, 1 << 30, &a.val_limit);
-      else if (arg == "--per-sentence") need_int(1, 1000, &a.per_sentence);
-      else if (arg == "--states") need_int(1, 16, &a.train.states_per_unit);
-      else if (arg == "--max-components") need_int(1, 1024, &a.train.max_components);
-      else if (arg == "--max-iterations") need_int(1, 1000, &a.train.max_iterations);
-      else if (arg == "--threads") need_int(1, 256, &a.train.num_threads);
+      else if (arg == "--limit") a.limit = chmm::tools::IntOption(arg, v, 1, 1 << 30);
+      else if (arg == "--val-limit") a.val_limit = chmm::tools::IntOption(arg, v, 1, 1 << 30);
+      else if (arg == "--per-sentence") a.per_sentence = chmm::tools::IntOption(arg, v, 1, 1000);
+      else if (arg == "--states") a.train.states_per_unit = chmm::tools::IntOption(arg, v, 1, 16);
+      else if (arg == "--max-components")
+        a.train.max_components = chmm::tools::IntOption(arg, v, 1, 1024);
+      else if (arg == "--max-iterations")
+        a.train.max_iterations = chmm::tools::IntOption(arg, v, 1, 1000);
+      else if (arg == "--threads") a.train.num_threads = chmm::tools::IntOption(arg, v, 1, 256);
       else if (arg == "--tolerance") {
         char* end = nullptr;
         a.train.tolerance = std::strtod(v, &end);
@@ -466,13 +462,7 @@ int main(int argc, char** argv) {
           return Usage("--tolerance wants a number >= 0, not '" + std::string(v) + "'");
         }
       } else if (arg == "--systems") {
-        std::stringstream ss(v);
-        std::string name;
-        while (std::getline(ss, name, ',')) {
-          chmm::FindSystem(name);  // throws naming the valid ones
-          a.systems.push_back(name);
-        }
-        if (a.systems.empty()) return Usage("--systems is empty");
+        for (const std::string& n : chmm::tools::SystemsOption(v)) a.systems.push_back(n);
       } else {
         return Usage("unknown option " + arg);
       }

@@ -3,9 +3,12 @@
 
 #include <cerrno>
 #include <cstdlib>
+#include <sstream>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
+#include "chmm/av_model.h"
 #include "chmm/recognizer.h"
 
 namespace chmm::tools {
@@ -45,6 +48,18 @@ inline double DoubleOption(const std::string& name, const char* v, double lo, do
     throw std::invalid_argument(name + " wants a number from " + std::to_string(lo) + " to " +
                                 std::to_string(hi) + ", not '" + v + "'");
   }
+  return out;
+}
+// --systems: comma-separated names of Table 2's systems; throws naming the valid ones.
+inline std::vector<std::string> SystemsOption(const std::string& v) {
+  std::vector<std::string> out;
+  std::stringstream ss(v);
+  std::string name;
+  while (std::getline(ss, name, ',')) {
+    FindSystem(name);  // throws std::out_of_range naming the valid ones
+    out.push_back(name);
+  }
+  if (out.empty()) throw std::invalid_argument("--systems is empty");
   return out;
 }
 inline RecognizerOptions::Grammar GrammarOption(const std::string& v) {

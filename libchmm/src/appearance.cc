@@ -446,6 +446,27 @@ double AppearanceModel::ReconstructionPsnr(const CropMatrix& crops) const {
                    : std::numeric_limits<double>::infinity();
 }
 
+double AppearanceModel::VariancePreservedOn(const CropMatrix& crops) const {
+  if (IsEmpty()) throw std::invalid_argument("appearance model: variance with an empty model");
+  if (crops.cols() != CropSize() || crops.rows() == 0) {
+    throw std::invalid_argument("appearance model: variance needs at least one crop of " +
+                                std::to_string(CropSize()) + " values");
+  }
+  const Eigen::MatrixXf feat = Project(crops);
+  const int size = CropSize();
+  double resid = 0.0, total = 0.0;
+  std::vector<float> rec(static_cast<size_t>(size));
+  for (Eigen::Index i = 0; i < crops.rows(); ++i) {
+    Expand(feat.row(i).transpose(), nullptr, rec.data());
+    for (int j = 0; j < size; ++j) {
+      const double x = crops(i, j), mu = channels_[j % kNumChannels].mean[j / kNumChannels];
+      resid += (x - rec[j]) * (x - rec[j]);
+      total += (x - mu) * (x - mu);
+    }
+  }
+  return 1.0 - resid / total;
+}
+
 double AppearanceModel::ReconstructionPsnr(const uint8_t* crops, int64_t count) const {
   if (IsEmpty()) throw std::invalid_argument("appearance model: PSNR with an empty model");
   if (count <= 0) throw std::invalid_argument("appearance model: PSNR needs at least one crop");

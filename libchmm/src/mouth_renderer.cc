@@ -226,7 +226,6 @@ void MouthRenderer::Emit(const Eigen::VectorXf& feature, std::vector<uint8_t>* o
 int MouthRenderer::Push(const float* feature, std::vector<uint8_t>* out) {
   const Eigen::Map<const Eigen::VectorXf> f(feature, model_.FeatureDim());
   if (!f.allFinite()) throw std::invalid_argument("NaN or Inf in the visual parameters");
-  ++pushed_;
   if (!opts_.smooth) {
     Emit(f, out);
     return 1;
@@ -258,7 +257,6 @@ int MouthRenderer::Finish(std::vector<uint8_t>* out) {
 
 void MouthRenderer::Reset() {
   window_.clear();
-  pushed_ = 0;
   rng_.seed(opts_.seed);
 }
 

@@ -30,22 +30,6 @@ const std::vector<std::vector<std::string>>& GridSlots() {
   return slots;
 }
 
-// The pronunciations a word may take: all the dictionary's, except GRID's letter "a", spoken as
-// the letter name (EY) only.
-std::vector<std::vector<PhonemeId>> WordPronunciations(const Dictionary& dict,
-                                                       const std::string& word) {
-  if (!dict.Contains(word)) {
-    throw std::runtime_error("the dictionary has no pronunciation of '" + word + "'");
-  }
-  std::vector<std::vector<PhonemeId>> prons = dict.Pronunciations(word);
-  if (word == "a") {
-    for (const std::vector<PhonemeId>& p : prons) {
-      if (p.size() == 1 && p[0] == PhonemeIndex("EY")) return {p};
-    }
-  }
-  return prons;
-}
-
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------------
@@ -175,7 +159,7 @@ Recognizer::Recognizer(const AvModel& model, const PhoneBigram& bigram,
   states_ = model.chains[0].states_per_unit;
   if (opts.grammar == RecognizerOptions::Grammar::kGridWords) {
     for (const auto& slot : GridSlots()) {
-      for (const std::string& w : slot) WordPronunciations(dictionary_, w);  // throws if missing
+      for (const std::string& w : slot) GridPronunciations(dictionary_, w);  // throws if missing
     }
   }
 }
@@ -339,7 +323,7 @@ Recognition Recognizer::Recognize(const Eigen::MatrixXf& audio) const {
     const double word_w = scale * std::log(1.0 / static_cast<double>(slot.size()));
     std::vector<int> ends;
     for (const std::string& w : slot) {
-      const auto prons = WordPronunciations(dictionary_, w);
+      const auto prons = GridPronunciations(dictionary_, w);
       const double pron_w = word_w - scale * std::log(static_cast<double>(prons.size()));
       for (const std::vector<PhonemeId>& pron : prons) {
         int last = -1;
@@ -406,7 +390,7 @@ std::vector<PhonemeId> Recognizer::LabelsFromText(const std::string& text) const
     // GRID's letter "a" is the letter name only under the GRID grammar; elsewhere the first
     // pronunciation (the article's).
     const auto prons = opts_.grammar == RecognizerOptions::Grammar::kGridWords
-                           ? WordPronunciations(dictionary_, lw)
+                           ? GridPronunciations(dictionary_, lw)
                            : dictionary_.Pronunciations(lw);
     out.insert(out.end(), prons.front().begin(), prons.front().end());
     out.push_back(SilPhoneme());

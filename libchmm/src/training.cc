@@ -71,14 +71,8 @@ std::vector<PhonemeId> LabelsFromWords(const std::vector<WordSegment>& words,
     if (!dict.Contains(w.word)) {
       throw std::runtime_error(name + ": the dictionary has no pronunciation of '" + w.word + "'");
     }
-    const std::vector<std::vector<PhonemeId>>& prons = dict.Pronunciations(w.word);
-    const std::vector<PhonemeId>* pron = &prons.front();
-    if (w.word == "a") {  // GRID's letter: the letter name
-      for (const std::vector<PhonemeId>& p : prons) {
-        if (p.size() == 1 && p[0] == PhonemeIndex("EY")) pron = &p;
-      }
-    }
-    out.insert(out.end(), pron->begin(), pron->end());
+    const std::vector<PhonemeId> pron = GridPronunciations(dict, w.word).front();
+    out.insert(out.end(), pron.begin(), pron.end());
   }
   if (out.empty()) throw std::runtime_error(name + ": empty word transcript");
   return out;

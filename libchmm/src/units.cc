@@ -132,6 +132,20 @@ const std::vector<std::vector<PhonemeId>>& Dictionary::Pronunciations(const std:
   return it->second;
 }
 
+std::vector<std::vector<PhonemeId>> GridPronunciations(const Dictionary& dict,
+                                                       const std::string& word) {
+  if (!dict.Contains(word)) {
+    throw std::runtime_error("the dictionary has no pronunciation of '" + word + "'");
+  }
+  const std::vector<std::vector<PhonemeId>>& prons = dict.Pronunciations(word);
+  if (word == "a") {
+    for (const std::vector<PhonemeId>& p : prons) {
+      if (p.size() == 1 && p[0] == PhonemeIndex("EY")) return {p};
+    }
+  }
+  return prons;
+}
+
 std::string Dictionary::ToText() const {
   std::string out;
   for (const auto& [word, prons] : entries_) {

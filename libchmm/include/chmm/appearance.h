@@ -110,6 +110,10 @@ class AppearanceModel {
   // when they are identical. `count` crops of CropSize() bytes, one after another.
   double ReconstructionPsnr(const uint8_t* crops, int64_t count) const;
   double ReconstructionPsnr(const CropMatrix& crops) const;
+  // Variance preserved on these crops (held-out ones, say): 1 - (energy of the crops less their
+  // reconstruction from the visual feature, Eq. 13 then Eq. 12, not clamped) / (energy of the
+  // crops about the model's mean), summed over every value in double.
+  double VariancePreservedOn(const CropMatrix& crops) const;
 
   // Binary file, little-endian, version 1:
   //   "CHMMAPP1"  u32 version  u32 W  u32 H  u32 num_coeffs  u64 training crops

@@ -109,7 +109,6 @@ class MouthRenderer {
   std::array<double, kNumChannels> sigma_{};
   std::mt19937 rng_;
   std::vector<Eigen::VectorXf> window_;  // the last frames not yet emitted (smoothing)
-  int64_t pushed_ = 0;
 };
 
 }  // namespace chmm

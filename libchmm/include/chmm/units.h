@@ -61,6 +61,12 @@ class Dictionary {
   std::map<std::string, std::vector<std::vector<PhonemeId>>> entries_;
 };
 
+// The pronunciations a GRID word may take: all of the dictionary's, except GRID's letter "a",
+// spoken as the letter name (EY) only. Throws std::runtime_error naming a word the dictionary
+// lacks.
+std::vector<std::vector<PhonemeId>> GridPronunciations(const Dictionary& dict,
+                                                       const std::string& word);
+
 // Debian's pocketsphinx-en-us ships CMUdict here.
 extern const char kCmuDictPath[];
 // GRID's 51 words: command, colour, preposition, letter (no w), digit, adverb.
