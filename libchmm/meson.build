@@ -20,6 +20,7 @@ libchmm_sources = files(
   'src/stream_converter.cc',
   'src/evaluation.cc',
   'src/mouth_renderer.cc',
+  'src/jaw.cc',
 )
 
 libchmm = library('chmm', libchmm_sources,
@@ -49,6 +50,7 @@ dlib_dep = dependency('dlib-1', include_type : 'system')
 
 libchmm_vision = library('chmm-vision', files('src/mouth_tracker.cc'),
   include_directories : libchmm_inc,
+  link_with : libchmm,
   dependencies : [opencv_dep, dlib_dep, thread_dep],
   version : meson.project_version(),
   install : true)

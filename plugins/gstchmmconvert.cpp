@@ -59,6 +59,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstring>
+#include <deque>
 #include <exception>
 #include <memory>
 #include <string>
@@ -77,6 +78,8 @@ static const chmm::StreamConverterOptions kDefaults;
 static constexpr int kFrameRate = 100;
 static constexpr int kVideoRate = 25;
 static constexpr int kVideoStep = kFrameRate / kVideoRate;
+// The energy term E in an MFCC_E_D_A frame: after c1..c12 (chmm::MfccOptions' static part).
+static constexpr int kEnergyColumn = 12;
 
 #define DEFAULT_SYSTEM "ph-vi-chmm"
 #define DEFAULT_GRAMMAR GST_CHMM_CONVERT_GRAMMAR_PHONE_LOOP
@@ -177,6 +180,21 @@ struct GstChmmConvertState {
   int64_t run_frames = 0;      // input frames in this run
   std::vector<float> frames;   // one input buffer's frames
   std::vector<float> pending;  // known-transcript mode: every frame of the run, until EOS
+  // The energy term of the run's frames from energy_start on, for the metas' energy (jaw
+  // selection); frames before the last segment's end less two are let go.
+  std::deque<float> energy;
+  int64_t energy_start = 0;
+
+  // The meta's energy of run frame i: the mean of the five frames centred on it that are held.
+  bool EnergyAt(int64_t i, float* e) const {
+    const int64_t lo = std::max(i - 2, energy_start),
+                  hi = std::min<int64_t>(i + 2, energy_start + static_cast<int64_t>(energy.size()) - 1);
+    if (lo > hi) return false;
+    double sum = 0;
+    for (int64_t t = lo; t <= hi; ++t) sum += energy[static_cast<size_t>(t - energy_start)];
+    *e = static_cast<float>(sum / static_cast<double>(hi - lo + 1));
+    return true;
+  }
 
   GstClockTime FrameTime(int64_t frame) const {
     return base + gst_util_uint64_scale(static_cast<guint64>(frame), GST_SECOND, kFrameRate);
@@ -185,6 +203,8 @@ struct GstChmmConvertState {
   void Restart(GstClockTime fallback) {
     if (converter) converter->Reset();
     pending.clear();
+    energy.clear();
+    energy_start = 0;
     run_frames = 0;
     need_base = true;
     fallback_base = fallback;
@@ -835,10 +855,20 @@ static GstFlowReturn gst_chmm_convert_push_segments(GstChmmConvert* self,
         st->discont = false;
       }
       for (int v = 0; v < nv; v++) posteriors[v] = seg.viseme_posteriors(r, v);
-      gst_buffer_add_chmm_viseme_meta(out, posteriors, static_cast<guint>(nv));
+      GstChmmVisemeMeta* meta = gst_buffer_add_chmm_viseme_meta(out, posteriors, static_cast<guint>(nv));
+      float e = 0.0f;
+      if (meta && st->EnergyAt(i, &e)) {
+        meta->has_energy = TRUE;
+        meta->energy = e;
+      }
 
       const GstFlowReturn ret = gst_pad_push(self->srcpad, out);
       if (ret != GST_FLOW_OK) return ret;
+    }
+    // The next segment's first frames still average the last two of this one.
+    while (!st->energy.empty() && st->energy_start < seg.end() - 2) {
+      st->energy.pop_front();
+      st->energy_start++;
     }
   }
   return GST_FLOW_OK;
@@ -957,6 +987,9 @@ static GstFlowReturn gst_chmm_convert_process(GstChmmConvert* self, GstBuffer* b
   }
 
   st->run_frames += n;
+  if (dim > kEnergyColumn) {
+    for (int f = 0; f < n; f++) st->energy.push_back(st->frames[static_cast<size_t>(f) * dim + kEnergyColumn]);
+  }
   if (st->run.has_text) {
     st->pending.insert(st->pending.end(), st->frames.begin(), st->frames.end());
     return GST_FLOW_OK;

@@ -47,6 +47,8 @@ static gboolean gst_chmm_viseme_meta_init(GstMeta* meta, gpointer params, GstBuf
   std::memset(m->posteriors, 0, sizeof(m->posteriors));
   m->viseme = 0;
   m->confidence = 0.0f;
+  m->has_energy = FALSE;
+  m->energy = 0.0f;
   return TRUE;
 }
 
@@ -60,7 +62,10 @@ static gboolean gst_chmm_viseme_meta_transform(GstBuffer* dest, GstMeta* meta, G
   (void)data;
   if (!GST_META_TRANSFORM_IS_COPY(type)) return FALSE;
   GstChmmVisemeMeta* d = gst_buffer_add_chmm_viseme_meta(dest, src->posteriors, src->n_visemes);
-  return d != nullptr;
+  if (!d) return FALSE;
+  d->has_energy = src->has_energy;
+  d->energy = src->energy;
+  return TRUE;
 }
 
 const GstMetaInfo* gst_chmm_viseme_meta_get_info(void) {

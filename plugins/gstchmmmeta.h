@@ -43,6 +43,10 @@ typedef struct _GstChmmVisemeMeta GstChmmVisemeMeta;
  * @posteriors: P(viseme i | the audio and the visual estimate) at this frame
  * @viseme: the most probable viseme (the argmax of @posteriors)
  * @confidence: its posterior
+ * @has_energy: whether @energy is set
+ * @energy: the audio energy at this frame: the MFCC energy term E (natural log of the frame
+ *   energy) averaged over the five audio frames centred on it (chmm::EnergyAtRate), for jaw
+ *   selection downstream (pcamouth)
  */
 struct _GstChmmVisemeMeta {
   GstMeta meta;
@@ -51,6 +55,8 @@ struct _GstChmmVisemeMeta {
   gfloat posteriors[GST_CHMM_VISEME_META_MAX_VISEMES];
   guint viseme;
   gfloat confidence;
+  gboolean has_energy;
+  gfloat energy;
 };
 
 GType gst_chmm_viseme_meta_api_get_type(void);

@@ -47,10 +47,13 @@
 
 #include "gstpcamouth.h"
 
+#include "gstchmmmeta.h"
+
 #include <gst/video/video.h>
 
 #include <chmm/appearance.h>
 #include <chmm/bundle.h>
+#include <chmm/jaw.h>
 #include <chmm/mouth_renderer.h>
 
 #include <atomic>
@@ -58,6 +61,7 @@
 #include <cstring>
 #include <deque>
 #include <exception>
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
@@ -81,6 +85,7 @@ enum {
   PROP_REFINE,
   PROP_NOISE,
   PROP_SEED,
+  PROP_JAW,
 };
 
 static GstStaticPadTemplate sink_template = GST_STATIC_PAD_TEMPLATE(
@@ -90,7 +95,7 @@ static GstStaticPadTemplate sink_template = GST_STATIC_PAD_TEMPLATE(
 
 static GstStaticPadTemplate src_template = GST_STATIC_PAD_TEMPLATE(
     "src", GST_PAD_SRC, GST_PAD_ALWAYS,
-    GST_STATIC_CAPS("video/x-raw, format = (string) RGB, width = (int) [ 1, MAX ], "
+    GST_STATIC_CAPS("video/x-raw, format = (string) { RGB, RGBA }, width = (int) [ 1, MAX ], "
                     "height = (int) [ 1, MAX ], framerate = (fraction) 25/1, "
                     "pixel-aspect-ratio = (fraction) 1/1"));
 
@@ -100,6 +105,7 @@ struct GstPcaMouthSettings {
   bool refine = kDefaults.refine;
   bool noise = kDefaults.noise;
   guint seed = kDefaults.seed;
+  bool jaw = true;
 };
 
 // What the element keeps of a bundle: the eigenmouths, the typical mouths (possibly none) and the
@@ -107,7 +113,9 @@ struct GstPcaMouthSettings {
 struct GstPcaMouthModel {
   chmm::AppearanceModel appearance;
   chmm::TypicalMouths typical;
-  GstVideoInfo info;
+  chmm::JawCandidates jaw;  // possibly none
+  GstVideoInfo info;        // the mouth alone: RGB, the crop's size
+  GstVideoInfo jaw_info;    // the mouth-and-jaw patch: RGBA, the patch's size (when jaw is set)
 };
 
 // Everything C++ the element owns, behind the one pointer made in init and deleted in finalize.
@@ -123,6 +131,11 @@ struct GstPcaMouthState {
 
   // Made at READY->PAUSED from a snapshot of the properties; refers to the model.
   std::unique_ptr<chmm::MouthRenderer> renderer;
+  // Jaw selection (Sec. 6.2), when the property asks for it and the bundle has candidates.
+  bool jaw_on = false;
+  std::unique_ptr<chmm::JawSelector> jaw_selector;
+  std::unique_ptr<chmm::JawCompositor> jaw_compositor;
+  bool warned_no_energy = false;
   std::atomic<int> delay_frames{-1};  // the renderer's, once made; read by latency queries
 
   // Streaming state: the streaming thread's, and the state changes' while the pads are inactive.
@@ -137,6 +150,7 @@ struct GstPcaMouthState {
   guint64 run_out = 0;           // output frames of this run
   bool discont = true;           // the next output buffer carries DISCONT
   std::deque<GstClockTime> pts;  // PTS of the frames given to the renderer whose crops are due
+  std::deque<float> energy;      // their audio energy (NaN: none), for jaw selection
   GstClockTime next_pts = 0;     // where an input frame without PTS is put
   std::vector<float> frame;      // one input frame
   std::vector<uint8_t> crops;    // the renderer's output, tightly packed
@@ -146,6 +160,7 @@ struct GstPcaMouthState {
     run_out = 0;
     discont = true;
     pts.clear();
+    energy.clear();
   }
 };
 
@@ -241,6 +256,23 @@ static void gst_pca_mouth_class_init(GstPcaMouthClass* klass) {
                                   g_param_spec_uint("seed", "Seed", "Seed of the sensor noise", 0,
                                                     G_MAXUINT32, defaults.seed, flags));
 
+  /**
+   * GstPcaMouth:jaw:
+   *
+   * Jaw selection (Sec. 6.2): each mouth is cloned into the lower face of the bundle's jaw
+   * candidate whose opening the frame's audio energy gives (the energy chmmconvert puts in each
+   * buffer's GstChmmVisemeMeta), and the output is that mouth-and-jaw patch as RGBA, alpha the
+   * blending mask, with a "mouth" GstVideoRegionOfInterestMeta giving the mouth crop's rectangle
+   * in it (what poissonblend reads). Off, or with a bundle without jaw candidates, the output is
+   * the mouth alone as RGB.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_JAW,
+      g_param_spec_boolean("jaw", "Jaw selection",
+                           "Clone each mouth into the jaw candidate its audio energy selects "
+                           "(RGBA output); needs jaw candidates in the bundle",
+                           defaults.jaw, flags));
+
   gst_element_class_add_static_pad_template(element_class, &sink_template);
   gst_element_class_add_static_pad_template(element_class, &src_template);
   gst_element_class_set_static_metadata(
@@ -303,6 +335,9 @@ static void gst_pca_mouth_set_property(GObject* object, guint prop_id, const GVa
     case PROP_SEED:
       p.seed = g_value_get_uint(value);
       break;
+    case PROP_JAW:
+      p.jaw = g_value_get_boolean(value);
+      break;
     default:
       G_OBJECT_WARN_INVALID_PROPERTY_ID(object, prop_id, pspec);
       break;
@@ -331,6 +366,9 @@ static void gst_pca_mouth_get_property(GObject* object, guint prop_id, GValue* v
       break;
     case PROP_SEED:
       g_value_set_uint(value, p.seed);
+      break;
+    case PROP_JAW:
+      g_value_set_boolean(value, p.jaw);
       break;
     default:
       G_OBJECT_WARN_INVALID_PROPERTY_ID(object, prop_id, pspec);
@@ -386,6 +424,9 @@ static bool gst_pca_mouth_load_bundle(GstPcaMouth* self, const std::string& path
       model->typical =
           chmm::TypicalMouths::Parse(bundle.typical_mouths, path + "/typical-mouths.bin");
     }
+    if (!bundle.jaw_candidates.empty()) {
+      model->jaw = chmm::JawCandidates::Parse(bundle.jaw_candidates, path + "/jaw-candidates.bin");
+    }
   } catch (const std::exception& e) {
     GST_ELEMENT_ERROR(self, RESOURCE, OPEN_READ,
                       ("Failed to load bundle %s: %s", path.c_str(), e.what()), (nullptr));
@@ -401,10 +442,24 @@ static bool gst_pca_mouth_load_bundle(GstPcaMouth* self, const std::string& path
                       (nullptr));
     return false;
   }
-  GST_VIDEO_INFO_FPS_N(&model->info) = kVideoRate;
-  GST_VIDEO_INFO_FPS_D(&model->info) = 1;
-  GST_VIDEO_INFO_PAR_N(&model->info) = 1;
-  GST_VIDEO_INFO_PAR_D(&model->info) = 1;
+  if (!model->jaw.empty() &&
+      (model->jaw.CropWidth() != app.Width() || model->jaw.CropHeight() != app.Height() ||
+       !gst_video_info_set_format(&model->jaw_info, GST_VIDEO_FORMAT_RGBA,
+                                  model->jaw.spec().width, model->jaw.spec().height))) {
+    GST_ELEMENT_ERROR(self, RESOURCE, OPEN_READ,
+                      ("Failed to load bundle %s: its jaw candidates hold %d x %d mouths, its "
+                       "appearance model %d x %d",
+                       path.c_str(), model->jaw.CropWidth(), model->jaw.CropHeight(), app.Width(),
+                       app.Height()),
+                      (nullptr));
+    return false;
+  }
+  for (GstVideoInfo* info : {&model->info, &model->jaw_info}) {
+    GST_VIDEO_INFO_FPS_N(info) = kVideoRate;
+    GST_VIDEO_INFO_FPS_D(info) = 1;
+    GST_VIDEO_INFO_PAR_N(info) = 1;
+    GST_VIDEO_INFO_PAR_D(info) = 1;
+  }
   GST_DEBUG_OBJECT(self, "bundle %s: %d x %d mouths, %d visual values, %d typical mouths",
                    path.c_str(), app.Width(), app.Height(), app.FeatureDim(),
                    model->typical.size());
@@ -446,6 +501,22 @@ static bool gst_pca_mouth_start(GstPcaMouth* self) {
         (nullptr));
     return false;
   }
+  st->jaw_on = s.jaw && !model.jaw.empty();
+  st->jaw_selector.reset();
+  st->jaw_compositor.reset();
+  st->warned_no_energy = false;
+  if (st->jaw_on) {
+    try {
+      st->jaw_selector = std::make_unique<chmm::JawSelector>(model.jaw);
+      st->jaw_compositor = std::make_unique<chmm::JawCompositor>(model.jaw);
+    } catch (const std::exception& e) {
+      GST_ELEMENT_ERROR(self, LIBRARY, SETTINGS,
+                        ("Could not set up jaw selection with bundle %s: %s",
+                         st->bundle_path.c_str(), e.what()),
+                        (nullptr));
+      return false;
+    }
+  }
   st->delay_frames = st->renderer->Delay();
   st->have_caps = false;
   st->caps_refused = false;
@@ -463,6 +534,9 @@ static void gst_pca_mouth_stop(GstPcaMouth* self) {
 
   st->delay_frames = -1;
   st->renderer.reset();
+  st->jaw_selector.reset();
+  st->jaw_compositor.reset();
+  st->jaw_on = false;
   st->have_caps = false;
   st->caps_sent = false;
   st->frame = std::vector<float>();
@@ -470,15 +544,31 @@ static void gst_pca_mouth_stop(GstPcaMouth* self) {
   st->Restart();
 }
 
+// The output frame: the mouth-and-jaw patch with jaw selection, else the mouth. Once started the
+// renderer's choice holds; before, the property's.
+static const GstVideoInfo* gst_pca_mouth_out_info(GstPcaMouth* self) {
+  GstPcaMouthState* st = self->state;
+  const GstPcaMouthModel* model = st->model.get();
+  if (!model) return nullptr;
+  bool jaw = st->jaw_on;
+  if (!st->renderer) {
+    GST_OBJECT_LOCK(self);
+    jaw = st->props.jaw && !model->jaw.empty();
+    GST_OBJECT_UNLOCK(self);
+  }
+  return jaw ? &model->jaw_info : &model->info;
+}
+
 // Our output caps: fixed by the model once it is loaded, the template before.
 static GstCaps* gst_pca_mouth_src_caps(GstPcaMouth* self) {
-  const GstPcaMouthModel* model = self->state->model.get();
+  const GstVideoInfo* info = gst_pca_mouth_out_info(self);
 
-  if (!model) return gst_static_pad_template_get_caps(&src_template);
-  return gst_caps_new_simple("video/x-raw", "format", G_TYPE_STRING, "RGB", "width", G_TYPE_INT,
-                             GST_VIDEO_INFO_WIDTH(&model->info), "height", G_TYPE_INT,
-                             GST_VIDEO_INFO_HEIGHT(&model->info), "framerate", GST_TYPE_FRACTION,
-                             kVideoRate, 1, "pixel-aspect-ratio", GST_TYPE_FRACTION, 1, 1, nullptr);
+  if (!info) return gst_static_pad_template_get_caps(&src_template);
+  return gst_caps_new_simple(
+      "video/x-raw", "format", G_TYPE_STRING,
+      gst_video_format_to_string(GST_VIDEO_INFO_FORMAT(info)), "width", G_TYPE_INT,
+      GST_VIDEO_INFO_WIDTH(info), "height", G_TYPE_INT, GST_VIDEO_INFO_HEIGHT(info), "framerate",
+      GST_TYPE_FRACTION, kVideoRate, 1, "pixel-aspect-ratio", GST_TYPE_FRACTION, 1, 1, nullptr);
 }
 
 // Our caps are fixed by the bundle: there is nothing to negotiate, but downstream refusing them
@@ -493,11 +583,13 @@ static bool gst_pca_mouth_send_caps(GstPcaMouth* self) {
   if (gst_pad_is_linked(self->srcpad) && !gst_pad_peer_query_accept_caps(self->srcpad, caps)) {
     if (!st->downstream_refused) {
       st->downstream_refused = true;
-      const GstVideoInfo* info = &st->model->info;
+      const GstVideoInfo* info = gst_pca_mouth_out_info(self);
       GST_ELEMENT_ERROR(self, CORE, NEGOTIATION,
-                        ("Downstream does not accept pcamouth's %d x %d RGB video at 25/1 (the "
-                         "bundle's mouth size)",
-                         GST_VIDEO_INFO_WIDTH(info), GST_VIDEO_INFO_HEIGHT(info)),
+                        ("Downstream does not accept pcamouth's %d x %d %s video at 25/1 (the "
+                         "bundle's %s size)",
+                         GST_VIDEO_INFO_WIDTH(info), GST_VIDEO_INFO_HEIGHT(info),
+                         gst_video_format_to_string(GST_VIDEO_INFO_FORMAT(info)),
+                         st->jaw_on ? "mouth-and-jaw patch" : "mouth"),
                         ("refused caps %" GST_PTR_FORMAT, caps));
     }
     gst_caps_unref(caps);
@@ -511,8 +603,9 @@ static bool gst_pca_mouth_send_caps(GstPcaMouth* self) {
 // Pushes the n crops the renderer has just made, each with the PTS of its input frame.
 static GstFlowReturn gst_pca_mouth_push_crops(GstPcaMouth* self, int n) {
   GstPcaMouthState* st = self->state;
-  GstVideoInfo* info = &st->model->info;
-  const int width = GST_VIDEO_INFO_WIDTH(info), height = GST_VIDEO_INFO_HEIGHT(info);
+  GstVideoInfo* info = const_cast<GstVideoInfo*>(gst_pca_mouth_out_info(self));
+  const int width = GST_VIDEO_INFO_WIDTH(&st->model->info),
+            height = GST_VIDEO_INFO_HEIGHT(&st->model->info);
   const size_t row = static_cast<size_t>(width) * chmm::kNumChannels;
   const size_t crop_size = row * static_cast<size_t>(height);
 
@@ -527,27 +620,40 @@ static GstFlowReturn gst_pca_mouth_push_crops(GstPcaMouth* self, int n) {
   // The renderer returns crops in input order: the oldest pending frames are theirs.
   std::vector<GstClockTime> times(st->pts.begin(), st->pts.begin() + n);
   st->pts.erase(st->pts.begin(), st->pts.begin() + n);
+  std::vector<float> energy(st->energy.begin(), st->energy.begin() + n);
+  st->energy.erase(st->energy.begin(), st->energy.begin() + n);
 
   for (int i = 0; i < n; i++) {
     GstBuffer* out = gst_buffer_new_allocate(nullptr, GST_VIDEO_INFO_SIZE(info), nullptr);
     gst_buffer_add_video_meta_full(out, GST_VIDEO_FRAME_FLAG_NONE, GST_VIDEO_INFO_FORMAT(info),
-                                   width, height, GST_VIDEO_INFO_N_PLANES(info), info->offset,
-                                   info->stride);
+                                   GST_VIDEO_INFO_WIDTH(info), GST_VIDEO_INFO_HEIGHT(info),
+                                   GST_VIDEO_INFO_N_PLANES(info), info->offset, info->stride);
     GstVideoFrame frame;
     if (!gst_video_frame_map(&frame, info, out, GST_MAP_WRITE)) {
       gst_buffer_unref(out);
       GST_ELEMENT_ERROR(self, RESOURCE, WRITE, (nullptr), ("could not map an output frame"));
       return GST_FLOW_ERROR;
     }
-    // RGB rows are padded to 4 bytes: copy row by row, zeroing the padding.
     guint8* dst = static_cast<guint8*>(GST_VIDEO_FRAME_PLANE_DATA(&frame, 0));
     const size_t stride = static_cast<size_t>(GST_VIDEO_FRAME_PLANE_STRIDE(&frame, 0));
     const uint8_t* src = st->crops.data() + static_cast<size_t>(i) * crop_size;
-    for (int y = 0; y < height; y++) {
-      std::memcpy(dst + y * stride, src + y * row, row);
-      std::memset(dst + y * stride + row, 0, stride - row);
+    if (st->jaw_on) {
+      const int candidate = st->jaw_selector->Next(energy[i]);
+      st->jaw_compositor->Compose(candidate, src, dst, static_cast<int>(stride));
+    } else {
+      // RGB rows are padded to 4 bytes: copy row by row, zeroing the padding.
+      for (int y = 0; y < height; y++) {
+        std::memcpy(dst + y * stride, src + y * row, row);
+        std::memset(dst + y * stride + row, 0, stride - row);
+      }
     }
     gst_video_frame_unmap(&frame);
+    if (st->jaw_on) {
+      // Where the mouth crop is in the patch, for poissonblend's placement.
+      const chmm::JawPatchSpec& spec = st->model->jaw.spec();
+      gst_buffer_add_video_region_of_interest_meta(out, "mouth", spec.mouth_x, spec.mouth_y,
+                                                   width, height);
+    }
 
     GST_BUFFER_PTS(out) = times[i];
     GST_BUFFER_DURATION(out) = kVideoFrame;
@@ -645,6 +751,20 @@ static GstFlowReturn gst_pca_mouth_process(GstPcaMouth* self, GstBuffer* buffer)
   if (st->in_rate == kAudioRate && index % kVideoStep != 0) return GST_FLOW_OK;
 
   st->pts.push_back(t);
+  float energy = std::numeric_limits<float>::quiet_NaN();
+  if (st->jaw_on) {
+    const GstChmmVisemeMeta* vm = gst_buffer_get_chmm_viseme_meta(buffer);
+    if (vm && vm->has_energy && std::isfinite(vm->energy)) {
+      energy = vm->energy;
+    } else if (!st->warned_no_energy) {
+      st->warned_no_energy = true;
+      GST_ELEMENT_WARNING(self, STREAM, FORMAT,
+                          ("The input has no audio energy (chmmconvert's viseme meta): the jaw "
+                           "stays closed"),
+                          ("buffer at %" GST_TIME_FORMAT, GST_TIME_ARGS(t)));
+    }
+  }
+  st->energy.push_back(energy);
   st->crops.clear();
   const int n = st->renderer->Push(st->frame.data(), &st->crops);
   return gst_pca_mouth_push_crops(self, n);

@@ -25,7 +25,7 @@ gst_env.set('GST_PLUGIN_PATH_1_0', plugin_build_dir)
 gst_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-build.bin')
 
 # Pure libchmm tests.
-foreach t : ['mfcc', 'htk', 'alignment', 'appearance', 'units', 'gmm', 'inference', 'av_model', 'bundle', 'conversion', 'recognizer', 'mouth_renderer', 'poisson']
+foreach t : ['mfcc', 'htk', 'alignment', 'appearance', 'units', 'gmm', 'inference', 'av_model', 'bundle', 'conversion', 'recognizer', 'mouth_renderer', 'poisson', 'jaw']
   exe = executable('test-' + t, files('test_' + t + '.cc'),
     dependencies : [test_util_dep, dependency('gtest', main : true)])
   test(t, exe, env : base_env, protocol : 'gtest', timeout : 120)
@@ -61,7 +61,8 @@ exe = executable('test-chmmconvert', files('test_chmmconvert.cc', '../plugins/gs
 test('chmmconvert', exe, env : gst_env, protocol : 'gtest', timeout : 300, depends : [chmm_plugin])
 
 # pcamouth on synthetic bundles the test writes (15 x 10 mouths, rows padded to the stride).
-exe = executable('test-pcamouth', files('test_pcamouth.cc'),
+exe = executable('test-pcamouth', files('test_pcamouth.cc', '../plugins/gstchmmmeta.cpp'),
+  include_directories : include_directories('../plugins'),
   dependencies : [gst_test_dep, gstvideo_dep, libchmm_dep, test_util_dep],
   cpp_args : ['-DCHMM_PLUGIN_BUILD_DIR="' + plugin_build_dir + '"'])
 test('pcamouth', exe, env : gst_env, protocol : 'gtest', timeout : 300, depends : [chmm_plugin])

@@ -21,6 +21,7 @@
 #include "chmm/av_model.h"
 #include "chmm/bundle.h"
 #include "chmm/fileutil.h"
+#include "chmm/jaw.h"
 #include "chmm/recognizer.h"
 #include "chmm/stream_converter.h"
 #include "chmm/units.h"
@@ -252,6 +253,8 @@ struct OutFrame {
   std::vector<float> posteriors;
   guint viseme = 0;
   float confidence = 0;
+  bool has_energy = false;
+  float energy = 0;
 };
 
 std::vector<OutFrame> PullAll(GstHarness* h) {
@@ -277,6 +280,8 @@ std::vector<OutFrame> PullAll(GstHarness* h) {
       f.posteriors.assign(meta->posteriors, meta->posteriors + meta->n_visemes);
       f.viseme = meta->viseme;
       f.confidence = meta->confidence;
+      f.has_energy = meta->has_energy;
+      f.energy = meta->energy;
     }
     out.push_back(std::move(f));
   }
@@ -624,6 +629,15 @@ TEST_P(ChmmConvertTiming, OneBufferPerFrameFromANonZeroBase) {
     for (int v = 0; v < chmm::NumVisemes(); v++) {
       ASSERT_EQ(out[j].posteriors[v], want.viseme_posteriors(t, v)) << j;
     }
+  }
+  // The energy term for jaw selection: E (column 12) over the five frames centred on each.
+  std::vector<float> e100;
+  for (int64_t t = 0; t < n; t++) e100.push_back(f[static_cast<size_t>(t) * kAudioDim + 12]);
+  const std::vector<float> energy =
+      chmm::EnergyAtRate(e100, static_cast<int64_t>(out.size()), step);
+  for (size_t j = 0; j < out.size(); j++) {
+    ASSERT_TRUE(out[j].has_energy) << j;
+    EXPECT_NEAR(out[j].energy, energy[j], 1e-4) << j;
   }
 
   const std::vector<SegmentMessage> msgs = Messages();

@@ -24,7 +24,9 @@
 #include "chmm/appearance.h"
 #include "chmm/av_model.h"
 #include "chmm/bundle.h"
+#include "chmm/jaw.h"
 #include "chmm/mouth_renderer.h"
+#include "gstchmmmeta.h"
 #include "gsttest.h"
 #include "testutil.h"
 
@@ -215,7 +217,9 @@ struct OutFrame {
   guint width = 0, height = 0;
   gint stride = 0;
   bool padding_zero = true;  // the bytes between a row's end and the stride
-  std::vector<uint8_t> rgb;  // tightly packed, as the library's crops
+  std::vector<uint8_t> rgb;  // tightly packed, as the library's crops (RGBA for the jaw patch)
+  bool has_mouth_roi = false;  // a "mouth" GstVideoRegionOfInterestMeta
+  guint roi_x = 0, roi_y = 0, roi_w = 0, roi_h = 0;
 };
 
 std::vector<OutFrame> PullAll(GstHarness* h) {
@@ -230,6 +234,14 @@ std::vector<OutFrame> PullAll(GstHarness* h) {
     f.discont = GST_BUFFER_IS_DISCONT(raw);
     const GstVideoMeta* vm = gst_buffer_get_video_meta(raw);
     f.has_video_meta = vm != nullptr;
+    if (GstVideoRegionOfInterestMeta* roi =
+            gst_buffer_get_video_region_of_interest_meta_id(raw, 0)) {
+      f.has_mouth_roi = roi->roi_type == g_quark_from_string("mouth");
+      f.roi_x = roi->x;
+      f.roi_y = roi->y;
+      f.roi_w = roi->w;
+      f.roi_h = roi->h;
+    }
     GstMapInfo map;
     EXPECT_TRUE(gst_buffer_map(raw, &map, GST_MAP_READ));
     f.size = map.size;
@@ -238,7 +250,7 @@ std::vector<OutFrame> PullAll(GstHarness* h) {
       f.width = vm->width;
       f.height = vm->height;
       f.stride = vm->stride[0];
-      const size_t row = static_cast<size_t>(vm->width) * 3;
+      const size_t row = static_cast<size_t>(vm->width) * (vm->format == GST_VIDEO_FORMAT_RGBA ? 4 : 3);
       EXPECT_LE(vm->offset[0] + (vm->height - 1) * static_cast<size_t>(vm->stride[0]) + row,
                 map.size);
       for (guint y = 0; y < vm->height; y++) {
@@ -386,7 +398,10 @@ TEST(PcaMouthPlugin, ComesFromTheBuildDirWithItsDefaults) {
         << specs[i]->name;
   }
   g_free(specs);
-  EXPECT_EQ(ours, 5);
+  EXPECT_EQ(ours, 6);
+  gboolean jaw = FALSE;
+  g_object_get(el.get(), "jaw", &jaw, nullptr);
+  EXPECT_TRUE(jaw);
 }
 
 // --- Negotiation --------------------------------------------------------------------------------
@@ -887,5 +902,148 @@ INSTANTIATE_TEST_SUITE_P(
                    gst_library_error_quark, GST_LIBRARY_ERROR_SETTINGS,
                    "Could not set up mouth rendering with bundle <path>: ", "dimension 12"}),
     [](const auto& info) { return std::string(info.param.name); });
+
+// --- Jaw selection ------------------------------------------------------------------------------
+
+// A 23 x 20 patch with the 15 x 10 mouth at (4, 3); candidates whose pixels encode their opening,
+// which follows opening = 0.1 + 0.02 x relative energy; the speech peak at 20.
+constexpr int kJawW = 23, kJawH = 20, kJawX = 4, kJawY = 3;
+
+chmm::JawCandidates TestJaw() {
+  chmm::JawPatchSpec spec;
+  spec.width = kJawW;
+  spec.height = kJawH;
+  spec.mouth_x = kJawX;
+  spec.mouth_y = kJawY;
+  chmm::JawBuildOptions o;
+  o.candidates = 5;
+  o.crop_width = kW;
+  o.crop_height = kH;
+  o.face_units_per_pixel = 1.4 / kW;
+  o.ellipse_margin = 1;
+  std::vector<chmm::JawSample> samples;
+  for (int i = 0; i <= 100; ++i) {
+    chmm::JawSample s;
+    s.energy_rel = -10.0f + 0.1f * i;
+    s.opening = 0.1f + 0.02f * s.energy_rel;
+    s.outline_xy = {2, 6, 4, 14, 11, 17, 18, 14, 20, 6, 11, 8};
+    s.rgb.assign(size_t(kJawW) * kJawH * 3, static_cast<uint8_t>(std::lround(128 + 500 * s.opening)));
+    samples.push_back(std::move(s));
+  }
+  chmm::JawCandidates j = chmm::JawCandidates::Build(spec, samples, o);
+  j.set_typical_peak(20.0);
+  return j;
+}
+
+const std::string& JawBundleDir() {
+  static const std::string dir = [] {
+    chmm::Bundle b = MakeBundle(Typical::kSelected);
+    b.jaw_candidates = TestJaw().Serialize();
+    const std::string d = chmm::test::TempDir() + "/jaw.bundle";
+    chmm::SaveBundle(b, d);
+    return d;
+  }();
+  return dir;
+}
+
+// Frames with chmmconvert's viseme meta carrying `energy` (NaN: no energy in the meta).
+void PushWithEnergy(GstHarness* h, const std::vector<Frame>& frames,
+                    const std::vector<float>& energy) {
+  const float posteriors[2] = {0.25f, 0.75f};
+  for (size_t i = 0; i < frames.size(); i++) {
+    GstBuffer* buf = MakeBuffer(frames[i].data(), frames[i].size());
+    GST_BUFFER_PTS(buf) = i * kVideoFrame;
+    GstChmmVisemeMeta* m = gst_buffer_add_chmm_viseme_meta(buf, posteriors, 2);
+    if (!std::isnan(energy[i])) {
+      m->has_energy = TRUE;
+      m->energy = energy[i];
+    }
+    ASSERT_EQ(gst_harness_push(h, buf), GST_FLOW_OK) << "at frame " << i;
+  }
+}
+
+// The candidate a patch shows, from a pixel on the chin (outside the mouth's ellipse).
+double ChinOpening(const OutFrame& f) {
+  return (f.rgb[(size_t(kJawH - 4) * kJawW + kJawW / 2) * 4] - 128) / 500.0;
+}
+
+TEST_F(PcaMouthTest, JawSelectionGivesTheRgbaPatchWithTheMouthsRectangle) {
+  GstPtr<GstElement> el = Element(false, false, false, JawBundleDir());
+  GstPtr<GstHarness> h = Harness(el.get());
+  const std::vector<Frame> frames = Frames(6);
+  PushWithEnergy(h.get(), frames, std::vector<float>(frames.size(), 18.0f));
+  const std::vector<OutFrame> out = PullAll(h.get());
+  ASSERT_EQ(out.size(), frames.size());
+  GstPtr<GstCaps> caps(gst_pad_get_current_caps(h->sinkpad));
+  GstPtr<GstCaps> want(gst_caps_from_string(
+      "video/x-raw, format=RGBA, width=23, height=20, framerate=25/1, pixel-aspect-ratio=1/1"));
+  EXPECT_TRUE(gst_caps_is_equal(caps.get(), want.get()));
+  const chmm::JawCandidates jaw = TestJaw();
+  for (const OutFrame& f : out) {
+    EXPECT_EQ(f.format, GST_VIDEO_FORMAT_RGBA);
+    ASSERT_EQ(f.rgb.size(), size_t(kJawW) * kJawH * 4);
+    EXPECT_TRUE(f.has_mouth_roi);
+    EXPECT_EQ(f.roi_x, guint(kJawX));
+    EXPECT_EQ(f.roi_y, guint(kJawY));
+    EXPECT_EQ(f.roi_w, guint(kW));
+    EXPECT_EQ(f.roi_h, guint(kH));
+    // Alpha is the candidates' mask.
+    for (size_t p = 0; p < size_t(kJawW) * kJawH; ++p) EXPECT_EQ(f.rgb[4 * p + 3], jaw.mask()[p]);
+  }
+  // The mouth is in the patch: the ellipse's centre differs from the candidate's flat colour.
+  const size_t centre = (size_t(kJawY + kH / 2) * kJawW + kJawX + kW / 2) * 4;
+  int differs = 0;
+  for (const OutFrame& f : out) differs += std::abs(f.rgb[centre] - f.rgb[0]) > 2;
+  EXPECT_GT(differs, 0);
+}
+
+// Loud frames open the jaw wide, silence closes it: the energy picks the candidate by the
+// proportion (0.1 + 0.02 x (energy - peak)).
+TEST_F(PcaMouthTest, JawFollowsTheEnergy) {
+  GstPtr<GstElement> el = Element(false, false, false, JawBundleDir());
+  GstPtr<GstHarness> h = Harness(el.get());
+  const std::vector<Frame> frames = Frames(4);
+  PushWithEnergy(h.get(), frames, {20.0f, 5.0f, 15.0f, 20.0f});
+  const std::vector<OutFrame> out = PullAll(h.get());
+  ASSERT_EQ(out.size(), 4u);
+  const chmm::JawCandidates jaw = TestJaw();
+  const double widest = jaw.opening(jaw.size() - 1), closed = jaw.opening(0);
+  EXPECT_NEAR(ChinOpening(out[0]), widest, 0.003);
+  EXPECT_NEAR(ChinOpening(out[1]), closed, 0.003);
+  EXPECT_NEAR(ChinOpening(out[2]), jaw.opening(jaw.Nearest(0.0)), 0.003);
+  EXPECT_NEAR(ChinOpening(out[3]), widest, 0.003);
+  EXPECT_TRUE(Warnings().empty());
+}
+
+TEST_F(PcaMouthTest, JawWithoutEnergyWarnsOnceAndStaysClosed) {
+  GstPtr<GstElement> el = Element(false, false, false, JawBundleDir());
+  GstPtr<GstHarness> h = Harness(el.get());
+  const std::vector<Frame> frames = Frames(3);
+  Push(h.get(), frames, Times(frames.size(), 0));  // no meta at all
+  const std::vector<OutFrame> out = PullAll(h.get());
+  ASSERT_EQ(out.size(), 3u);
+  for (const OutFrame& f : out) EXPECT_NEAR(ChinOpening(f), TestJaw().opening(0), 0.003);
+  const std::vector<std::string> w = Warnings();
+  ASSERT_EQ(w.size(), 1u);
+  EXPECT_EQ(w[0], "The input has no audio energy (chmmconvert's viseme meta): the jaw stays closed");
+}
+
+TEST_F(PcaMouthTest, JawOffGivesTheMouthAlone) {
+  GstPtr<GstElement> el = Element(false, false, false, JawBundleDir());
+  g_object_set(el.get(), "jaw", FALSE, nullptr);
+  GstPtr<GstHarness> h = Harness(el.get());
+  const std::vector<Frame> frames = Frames(3);
+  PushWithEnergy(h.get(), frames, std::vector<float>(3, 20.0f));
+  const std::vector<OutFrame> out = PullAll(h.get());
+  ASSERT_EQ(out.size(), 3u);
+  for (size_t i = 0; i < out.size(); ++i) {
+    EXPECT_EQ(out[i].format, GST_VIDEO_FORMAT_RGB);
+    EXPECT_FALSE(out[i].has_mouth_roi);
+    EXPECT_EQ(out[i].rgb, Expand(frames[i]));
+  }
+  gboolean jaw = TRUE;
+  g_object_get(el.get(), "jaw", &jaw, nullptr);
+  EXPECT_FALSE(jaw);
+}
 
 }  // namespace

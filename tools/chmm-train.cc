@@ -55,6 +55,8 @@ const char kUsage[] =
     "  --tolerance X        relative log-likelihood gain that ends a stage (default 1e-4)\n"
     "  --threads N          worker threads (default: the machine's cores)\n"
     "  --per-sentence N     crops a training sentence gives the appearance model (default 3)\n"
+    "  --jaw-sentences N    training sentences whose frames give the jaw candidates (Sec. 6.2;\n"
+    "                       default 40, spread over FILE; 0: no jaw selection)\n"
     "  --appearance FILE    use this appearance model instead of training one\n"
     "  --dict FILE          CMUdict-format dictionary (default: Debian's pocketsphinx-en-us)\n"
     "  --audio-data DIR     the second training stage: re-train the audio densities of the\n"
@@ -158,7 +160,7 @@ struct Args {
   std::string data, list, val, out, cache, appearance, dict = chmm::kCmuDictPath;
   std::string audio_data, audio_list;
   std::vector<std::string> systems;
-  int limit = 0, val_limit = 0, per_sentence = 3;
+  int limit = 0, val_limit = 0, per_sentence = 3, jaw_sentences = 40;
   bool flat_start = false;
   chmm::TrainOptions train;
 };
@@ -246,6 +248,37 @@ int Run(const Args& a) {
       typical_bytes = typical.Serialize();
       std::fprintf(stderr, "[%s] typical mouths: %d of %lld training frames\n",
                    Duration(elapsed()).c_str(), typical.size(), static_cast<long long>(n));
+    }
+  }
+
+  // Jaw selection's candidates (Sec. 6.2): the lower faces of sentences spread over the training
+  // list, and how their openings follow the audio energy.
+  std::string jaw_bytes;
+  if (a.jaw_sentences > 0) {
+    std::vector<const tools::SentenceFrontEnd*> chosen;
+    const size_t n = std::min<size_t>(a.jaw_sentences, train_ids.size());
+    for (size_t j = 0; j < n; ++j) chosen.push_back(&fes[j * train_ids.size() / n]);
+    std::vector<float> peaks;
+    const JawPatchSpec spec;
+    const std::vector<JawSample> samples =
+        tools::CollectJawSamples(corpus, chosen, spec, a.train.num_threads, &peaks);
+    try {
+      JawBuildOptions jo;
+      jo.crop_width = appearance.Width();
+      jo.crop_height = appearance.Height();
+      jo.face_units_per_pixel = CropSpec().extent / appearance.Width();
+      JawCandidates jaw = JawCandidates::Build(spec, samples, jo);
+      double mean_peak = 0;
+      for (float p : peaks) mean_peak += p;
+      jaw.set_typical_peak(peaks.empty() ? 0.0 : mean_peak / static_cast<double>(peaks.size()));
+      jaw_bytes = jaw.Serialize();
+      std::fprintf(stderr,
+                   "[%s] jaw candidates: %d from %zu frames of %zu sentences (opening = %.3f + "
+                   "%.4f x relative energy, face units)\n",
+                   Duration(elapsed()).c_str(), jaw.size(), samples.size(), peaks.size(),
+                   jaw.intercept(), jaw.slope());
+    } catch (const std::invalid_argument& e) {
+      std::fprintf(stderr, "chmm-train: no jaw selection: %s\n", e.what());
     }
   }
 
@@ -401,6 +434,7 @@ int Run(const Args& a) {
   b.phone_bigram = bigram.ToText();
   b.state_means = StateMeans::Estimate(train, kOracleStates).Serialize();
   b.typical_mouths = std::move(typical_bytes);
+  b.jaw_candidates = std::move(jaw_bytes);
   b.appearance = std::move(appearance);
   b.recognition = trained.audio_hmm;
   b.recognition.name = "recognition";
@@ -449,6 +483,7 @@ int main(int argc, char** argv) {
       else if (arg == "--limit") a.limit = chmm::tools::IntOption(arg, v, 1, 1 << 30);
       else if (arg == "--val-limit") a.val_limit = chmm::tools::IntOption(arg, v, 1, 1 << 30);
       else if (arg == "--per-sentence") a.per_sentence = chmm::tools::IntOption(arg, v, 1, 1000);
+      else if (arg == "--jaw-sentences") a.jaw_sentences = chmm::tools::IntOption(arg, v, 0, 100000);
       else if (arg == "--states") a.train.states_per_unit = chmm::tools::IntOption(arg, v, 1, 16);
       else if (arg == "--max-components")
         a.train.max_components = chmm::tools::IntOption(arg, v, 1, 1024);

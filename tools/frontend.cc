@@ -200,6 +200,66 @@ std::vector<SentenceFrontEnd> RunFrontEnds(const Corpus& corpus, const std::vect
   return out;
 }
 
+std::vector<JawSample> CollectJawSamples(const Corpus& corpus,
+                                         const std::vector<const SentenceFrontEnd*>& fes,
+                                         const JawPatchSpec& spec, int num_threads,
+                                         std::vector<float>* peaks) {
+  media::EnsureGstInit();
+  const MfccOptions mfcc;
+  const int energy_col = mfcc.StaticDim() - 1;  // E, the last static coefficient
+  std::vector<std::vector<JawSample>> per(fes.size());
+  std::vector<float> peak(fes.size(), 0.0f);
+  std::atomic<size_t> next{0};
+  RunWorkers(std::max(1, std::min<int>(num_threads, static_cast<int>(fes.size()))), [&](int) {
+    MouthTracker tracker;
+    const CropSpec crop;
+    for (size_t i = next++; i < fes.size(); i = next++) {
+      const SentenceFrontEnd& fe = *fes[i];
+      std::vector<JawSample> frames;
+      std::vector<float> chin;
+      std::vector<int> index;  // video frame of each sample
+      int k = 0;
+      media::ForEachVideoFrame(corpus.MediaPath(fe.id), [&](const media::VideoFrame& f) {
+        const MouthObservation obs =
+            tracker.Track(ImageView::Rgb(f.rgb.data(), f.width, f.height, f.width * 3), f.pts_ns);
+        if (obs.found) {
+          JawSample s;
+          ExtractJawPatch(f.rgb.data(), f.width, f.height, f.width * 3, obs, crop, spec, &s.rgb,
+                          &s.outline_xy);
+          s.angle_rad = static_cast<float>(obs.angle_rad);
+          frames.push_back(std::move(s));
+          chin.push_back(static_cast<float>(obs.chin_drop));
+          index.push_back(k);
+        }
+        ++k;
+        return true;
+      });
+      tracker.Reset();
+      if (frames.size() < 2 || fe.mfcc.cols() <= energy_col) continue;
+      std::vector<float> e100(static_cast<size_t>(fe.mfcc.rows()));
+      for (Eigen::Index t = 0; t < fe.mfcc.rows(); ++t) e100[t] = fe.mfcc(t, energy_col);
+      const std::vector<float> e25 = EnergyAtRate(e100, k, 4);
+      std::vector<float> energy(frames.size());
+      for (size_t j = 0; j < frames.size(); ++j) energy[j] = e25[index[j]];
+      std::vector<float> rel, opening;
+      RelativeToSentence(energy, chin, &rel, &opening, &peak[i]);
+      for (size_t j = 0; j < frames.size(); ++j) {
+        frames[j].energy_rel = rel[j];
+        frames[j].opening = opening[j];
+      }
+      per[i] = std::move(frames);
+    }
+  });
+  std::vector<JawSample> out;
+  peaks->clear();
+  for (size_t i = 0; i < per.size(); ++i) {
+    if (per[i].empty()) continue;
+    peaks->push_back(peak[i]);
+    for (JawSample& s : per[i]) out.push_back(std::move(s));
+  }
+  return out;
+}
+
 Eigen::MatrixXf VisualFeatures(const AppearanceModel& model, const SentenceFrontEnd& fe) {
   if (fe.crop_width != model.Width() || fe.crop_height != model.Height()) {
     throw std::runtime_error(fe.id + ": crops are " + std::to_string(fe.crop_width) + " x " +

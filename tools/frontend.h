@@ -13,6 +13,7 @@
 #include "chmm/appearance.h"
 #include "chmm/av_model.h"
 #include "chmm/corpus.h"
+#include "chmm/jaw.h"
 #include "chmm/mouth_tracker.h"
 #include "chmm/units.h"
 
@@ -44,6 +45,14 @@ std::vector<SentenceFrontEnd> RunFrontEnds(const Corpus& corpus, const std::vect
 // Visual features at 100 Hz (T x 3 * num_coeffs): each frame's crop projected on the eigenmouths,
 // then up-sampled to the MFCC frames (resample.h).
 Eigen::MatrixXf VisualFeatures(const AppearanceModel& model, const SentenceFrontEnd& fe);
+
+// Jaw selection's training frames (jaw.h) from the videos of `fes` (decoded and tracked again:
+// the cache keeps only mouth crops): every frame where the face is found, with its patch, outline,
+// opening and relative energy (from fe.mfcc's energy term). *peaks gets each sentence's energy peak.
+std::vector<JawSample> CollectJawSamples(const Corpus& corpus,
+                                         const std::vector<const SentenceFrontEnd*>& fes,
+                                         const JawPatchSpec& spec, int num_threads,
+                                         std::vector<float>* peaks);
 
 // The labels of one sentence: from its phone alignment (phonemes and phoneme_starts), or, when
 // `from_words` (a flat start, GRID's official layout), from the word alignment and the dictionary

@@ -131,6 +131,7 @@ void SaveBundle(const Bundle& b, const std::string& dir_in) {
   if (!b.phone_bigram.empty()) files.emplace_back("phone-bigram.txt", b.phone_bigram);
   if (!b.state_means.empty()) files.emplace_back("state-means.bin", b.state_means);
   if (!b.typical_mouths.empty()) files.emplace_back("typical-mouths.bin", b.typical_mouths);
+  if (!b.jaw_candidates.empty()) files.emplace_back("jaw-candidates.bin", b.jaw_candidates);
 
   std::ostringstream man;
   man << "chmm-bundle " << kBundleFormatVersion << "\n";
@@ -267,6 +268,8 @@ Bundle LoadBundle(const std::string& dir) {
   }
   auto tm = contents.find("typical-mouths.bin");
   if (tm != contents.end()) b.typical_mouths = tm->second;
+  auto jc = contents.find("jaw-candidates.bin");
+  if (jc != contents.end()) b.jaw_candidates = jc->second;
   auto sm = contents.find("state-means.bin");
   if (sm != contents.end()) b.state_means = sm->second;
   return b;

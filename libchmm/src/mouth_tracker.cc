@@ -147,6 +147,9 @@ struct FaceGeometry {
   double opening = 0.0;
   double nose_y = 0.0;  // nose tip below the anchor, face units
   std::array<PointF, 20> lips{};
+  std::array<PointF, 17> jaw{};
+  std::array<PointF, 5> nostrils{};
+  double chin_drop = 0.0;  // chin (8) below the anchor, face units
 };
 
 Vec2 Part(const dlib::full_object_detection& s, int i) {
@@ -175,6 +178,15 @@ FaceGeometry Measure(const dlib::full_object_detection& s) {
   const double inv = g.scale > 0 ? 1.0 / g.scale : 0.0;
   g.mouth_offset = Rotate(lip_sum * (1.0 / 20) - g.anchor, -g.angle) * inv;
   g.nose_y = Rotate(Part(s, 30) - g.anchor, -g.angle).y * inv;
+  for (int i = 0; i < 17; i++) {
+    const Vec2 p = Part(s, i);
+    g.jaw[i] = {p.x, p.y};
+  }
+  for (int i = 0; i < 5; i++) {
+    const Vec2 p = Part(s, 31 + i);
+    g.nostrils[i] = {p.x, p.y};
+  }
+  g.chin_drop = Rotate(Part(s, 8) - g.anchor, -g.angle).y * inv;
 
   g.mouth_width = Norm(Part(s, 54) - Part(s, 48));
   const double gap = (Norm(Part(s, 67) - Part(s, 61)) + Norm(Part(s, 66) - Part(s, 62)) +
@@ -602,6 +614,9 @@ struct MouthTracker::Impl {
     o.angle_rad = WrapAngle(smoothed_angle);
     o.scale = scale;
     o.lips = g.lips;
+    o.jaw = g.jaw;
+    o.nostrils = g.nostrils;
+    o.chin_drop = g.chin_drop;
     o.mouth_width = g.mouth_width;
     o.opening = g.opening;
     o.face_box = {static_cast<int>(box.left()), static_cast<int>(box.top()),
@@ -673,6 +688,39 @@ std::vector<uint8_t> ExtractMouthCrop(const uint8_t* rgb, int width, int height,
   cv::warpAffine(src, dst, m, dst.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
                  cv::BORDER_REPLICATE);
   return out;
+}
+
+bool ExtractJawPatch(const uint8_t* rgb, int width, int height, int stride,
+                     const MouthObservation& obs, const CropSpec& crop, const JawPatchSpec& jaw,
+                     std::vector<uint8_t>* patch, std::vector<float>* outline_xy) {
+  if (!obs.HasPose() || !(obs.scale > 0.0)) return false;
+  const std::string bad = jaw.Validate(crop.width, crop.height);
+  if (!bad.empty()) throw std::invalid_argument("ExtractJawPatch: " + bad);
+  if (!rgb || width < 1 || height < 1 || stride < 3 * width) {
+    throw std::invalid_argument("ExtractJawPatch: bad image");
+  }
+  const cv::Mat src(height, width, CV_8UC3, const_cast<uint8_t*>(rgb), static_cast<size_t>(stride));
+  patch->assign(size_t(jaw.width) * jaw.height * 3, 0);
+  cv::Mat dst(jaw.height, jaw.width, CV_8UC3, patch->data());
+  // Patch pixel (u, v) is crop pixel (u - mouth_x, v - mouth_y): ExtractMouthCrop's map, shifted.
+  const double k = obs.scale / crop.PixelsPerUnit();
+  const double c = std::cos(obs.angle_rad) * k, s = std::sin(obs.angle_rad) * k;
+  const double u0 = (crop.width - 1) / 2.0 + jaw.mouth_x, v0 = (crop.height - 1) / 2.0 + jaw.mouth_y;
+  const cv::Matx23d m(c, -s, obs.centre.x - c * u0 + s * v0,  //
+                      s, c, obs.centre.y - s * u0 - c * v0);
+  cv::warpAffine(src, dst, m, dst.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                 cv::BORDER_REPLICATE);
+  // Frame point -> patch pixel: the inverse map.
+  const double ci = std::cos(obs.angle_rad) / k, si = std::sin(obs.angle_rad) / k;
+  auto to_patch = [&](const PointF& p) {
+    const double dx = p.x - obs.centre.x, dy = p.y - obs.centre.y;
+    outline_xy->push_back(static_cast<float>(ci * dx + si * dy + u0));
+    outline_xy->push_back(static_cast<float>(-si * dx + ci * dy + v0));
+  };
+  outline_xy->clear();
+  for (int i = 2; i <= 14; ++i) to_patch(obs.jaw[i]);
+  for (int i = 4; i >= 0; --i) to_patch(obs.nostrils[i]);
+  return true;
 }
 
 }  // namespace chmm

@@ -14,6 +14,8 @@
 //                            training frames (the evaluation's oracle, evaluation.h)
 //   BUNDLE/typical-mouths.bin optional: ~500 training mouths' features and detail coefficients,
 //                            for the performance refinement (mouth_renderer.h)
+//   BUNDLE/jaw-candidates.bin optional: lower faces of training frames and the energy-to-opening
+//                            proportion, for jaw selection (jaw.h)
 // An .avm file is "CHMMAVM1", u32 format version, the attribution, one serialised AvModel and an
 // FNV-1a checksum of everything before it.
 //
@@ -45,6 +47,7 @@ struct Bundle {
   std::string phone_bigram;  // phone-bigram.txt, PhoneBigram::ToText(); empty: a uniform loop
   std::string state_means;   // state-means.bin, StateMeans::Serialize() (chmm/evaluation.h)
   std::string typical_mouths;  // typical-mouths.bin, TypicalMouths::Serialize() (mouth_renderer.h)
+  std::string jaw_candidates;  // jaw-candidates.bin, JawCandidates::Serialize() (jaw.h)
   std::string attribution;   // written to ATTRIBUTION.txt and into every model file
 
   // The system named `name`; throws std::out_of_range listing the bundle's systems.

@@ -40,6 +40,8 @@
 #include <string>
 #include <vector>
 
+#include "chmm/jaw.h"
+
 namespace chmm {
 
 // Debian's libdlib-data puts dlib's 68-point model here.
@@ -125,6 +127,9 @@ struct MouthObservation {
   std::array<PointF, 20> lips{};  // landmarks 48-67 in frame pixels
   double mouth_width = 0.0;       // px, corner to corner (48 to 54)
   double opening = 0.0;           // inner-lip gap / mouth width
+  std::array<PointF, 17> jaw{};       // landmarks 0-16 (the face contour, 8 is the chin)
+  std::array<PointF, 5> nostrils{};   // landmarks 31-35 (the bottom of the nose)
+  double chin_drop = 0.0;  // the chin below the eyes-and-nose anchor, face units: the jaw's opening
   // The axis-aligned frame rectangle around the crop region (options.crop), clipped to the frame.
   RectI bbox;
   // The face box the shape predictor was given (frame pixels, may extend past the frame).
@@ -184,5 +189,12 @@ class MouthTracker {
 std::vector<uint8_t> ExtractMouthCrop(const uint8_t* rgb, int width, int height, int stride,
                                       const MouthObservation& obs,
                                       const CropSpec& spec = CropSpec());
+
+// The lower face of `obs` for jaw selection (jaw.h): the patch in the crop's frame (the crop sits at
+// jaw.mouth_x, jaw.mouth_y inside it; same warp as ExtractMouthCrop), and the lower-face outline in
+// patch pixels (jaw landmarks 2..14 then nostrils 35..31). False when `obs` has no pose.
+bool ExtractJawPatch(const uint8_t* rgb, int width, int height, int stride,
+                     const MouthObservation& obs, const CropSpec& crop, const JawPatchSpec& jaw,
+                     std::vector<uint8_t>* patch, std::vector<float>* outline_xy);
 
 }  // namespace chmm
