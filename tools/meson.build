@@ -35,3 +35,7 @@ chmm_eval = executable('chmm-eval', files('chmm-eval.cc'),
 chmm_convert = executable('chmm-convert', files('chmm-convert.cc'),
   dependencies : [libchmm_dep, chmm_media_dep],
   install : true)
+
+chmm_mouth_compare = executable('chmm-mouth-compare', files('chmm-mouth-compare.cc'),
+  dependencies : [libchmm_dep, libchmm_vision_dep, chmm_media_dep],
+  install : true)
