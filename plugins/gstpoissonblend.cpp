@@ -16,7 +16,6 @@
  * Free Software Foundation, Inc., 51 Franklin St, Fifth Floor,
  * Boston, MA 02110-1301, USA.
  */
-
 // The launch line stays on one line, to be copied as it is.
 // clang-format off
 /**
@@ -27,8 +26,9 @@
  * poissonblend is the last step of the paper's facial animation unit (Xie & Liu 2007, Sec. 6):
  * the synthesized mouth (pcamouth's output on the `mouth` pad) is pasted into the background
  * face video (the `background` pad) by Poisson image editing (chmm::PoissonSolver, exact
- * seamless cloning), inside an ellipse inscribed in the mouth crop and shrunk by
- * #GstPoissonBlend:margin pixels so that the seam lies on skin.
+ * seamless cloning). An RGB mouth is cloned inside an ellipse inscribed in the mouth frame and
+ * shrunk by #GstPoissonBlend:margin pixels so that the seam lies on skin; an RGBA one inside its
+ * alpha channel (alpha >= 128), margin unused.
  *
  * The output has the background's caps and timestamps: one output frame a background frame,
  * blended with the mouth frame whose running time is the latest not after the background's
@@ -37,13 +37,19 @@
  * With #GstPoissonBlend:placement `auto` the crop goes back where mouthtrack cut it: the
  * similarity transform of the background buffer's `mouth` #GstVideoRegionOfInterestMeta
  * (`chmm/mouth`: centre, angle, scale), the one chmm::ExtractMouthCrop uses. A buffer without
- * the meta, or with found=false, reuses the last placement (none yet: pass through). With
- * `fixed` the crop, scaled by #GstPoissonBlend:scale, goes at (#GstPoissonBlend:x,
- * #GstPoissonBlend:y), unrotated.
+ * the meta, or with found=false, reuses the last placement (none yet: pass through). The crop is
+ * the whole mouth frame, or the rectangle of the mouth frame's own `mouth` ROI meta (a lower-face
+ * patch with the mouth inside it). With `fixed` the whole mouth frame, scaled by
+ * #GstPoissonBlend:scale, goes at (#GstPoissonBlend:x, #GstPoissonBlend:y), unrotated.
  *
- * When the mouth stream ends first its last frame is held until the background ends; when the
- * background ends the element ends. The file is read twice (a demuxer for each chain): with one
- * decodebin3 for both, the pipeline stalled in preroll (docs/elements/poissonblend.md).
+ * With #GstPoissonBlend:end-with `background` (the default) the output ends with the background;
+ * a mouth stream that ends first has its last frame held. With `mouth` it lasts as long as the
+ * mouth stream: background frames from the mouth's end on are dropped, and a background that
+ * ends first is extended as #GstPoissonBlend:background-loop says (its last frame repeated,
+ * looped, or played back and forth), with timestamps running on at its frame rate.
+ *
+ * The file is read twice (a demuxer for each chain): with one decodebin3 for both, the pipeline
+ * stalled in preroll (docs/elements/poissonblend.md).
  *
  * ## Example launch line
  * |[
@@ -62,6 +68,7 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <exception>
@@ -78,11 +85,25 @@ typedef enum {
   GST_POISSON_BLEND_PLACEMENT_FIXED,
 } GstPoissonBlendPlacement;
 
+typedef enum {
+  GST_POISSON_BLEND_END_WITH_BACKGROUND,
+  GST_POISSON_BLEND_END_WITH_MOUTH,
+} GstPoissonBlendEndWith;
+
+typedef enum {
+  GST_POISSON_BLEND_LOOP_NONE,
+  GST_POISSON_BLEND_LOOP_LOOP,
+  GST_POISSON_BLEND_LOOP_PING_PONG,
+} GstPoissonBlendLoop;
+
 #define DEFAULT_PLACEMENT GST_POISSON_BLEND_PLACEMENT_AUTO
 #define DEFAULT_X 0
 #define DEFAULT_Y 0
 #define DEFAULT_SCALE 1.0
 #define DEFAULT_MARGIN 2
+#define DEFAULT_END_WITH GST_POISSON_BLEND_END_WITH_BACKGROUND
+#define DEFAULT_BACKGROUND_LOOP GST_POISSON_BLEND_LOOP_NONE
+#define DEFAULT_LOOP_MAX_BYTES (G_GUINT64_CONSTANT(256) << 20)
 
 enum {
   PROP_0,
@@ -91,6 +112,9 @@ enum {
   PROP_Y,
   PROP_SCALE,
   PROP_MARGIN,
+  PROP_END_WITH,
+  PROP_BACKGROUND_LOOP,
+  PROP_LOOP_MAX_BYTES,
 };
 
 #define GST_TYPE_POISSON_BLEND_PLACEMENT (gst_poisson_blend_placement_get_type())
@@ -109,6 +133,39 @@ static GType gst_poisson_blend_placement_get_type(void) {
   return type;
 }
 
+#define GST_TYPE_POISSON_BLEND_END_WITH (gst_poisson_blend_end_with_get_type())
+static GType gst_poisson_blend_end_with_get_type(void) {
+  static GType type = 0;
+  static const GEnumValue values[] = {
+      {GST_POISSON_BLEND_END_WITH_BACKGROUND, "When the background ends", "background"},
+      {GST_POISSON_BLEND_END_WITH_MOUTH, "When the mouth ends (the background extended or cut)",
+       "mouth"},
+      {0, nullptr, nullptr},
+  };
+  if (g_once_init_enter(&type)) {
+    GType t = g_enum_register_static("GstPoissonBlendEndWith", values);
+    g_once_init_leave(&type, t);
+  }
+  return type;
+}
+
+#define GST_TYPE_POISSON_BLEND_LOOP (gst_poisson_blend_loop_get_type())
+static GType gst_poisson_blend_loop_get_type(void) {
+  static GType type = 0;
+  static const GEnumValue values[] = {
+      {GST_POISSON_BLEND_LOOP_NONE, "Repeat the last background frame", "none"},
+      {GST_POISSON_BLEND_LOOP_LOOP, "Replay the background from its first frame", "loop"},
+      {GST_POISSON_BLEND_LOOP_PING_PONG, "Play the background backwards, then forwards again",
+       "ping-pong"},
+      {0, nullptr, nullptr},
+  };
+  if (g_once_init_enter(&type)) {
+    GType t = g_enum_register_static("GstPoissonBlendLoop", values);
+    g_once_init_leave(&type, t);
+  }
+  return type;
+}
+
 static GstStaticPadTemplate background_template = GST_STATIC_PAD_TEMPLATE(
     "background", GST_PAD_SINK, GST_PAD_ALWAYS,
     GST_STATIC_CAPS("video/x-raw, format = (string) RGB, width = (int) [ 1, MAX ], "
@@ -116,7 +173,7 @@ static GstStaticPadTemplate background_template = GST_STATIC_PAD_TEMPLATE(
 
 static GstStaticPadTemplate mouth_template = GST_STATIC_PAD_TEMPLATE(
     "mouth", GST_PAD_SINK, GST_PAD_ALWAYS,
-    GST_STATIC_CAPS("video/x-raw, format = (string) RGB, width = (int) [ 1, MAX ], "
+    GST_STATIC_CAPS("video/x-raw, format = (string) { RGB, RGBA }, width = (int) [ 1, MAX ], "
                     "height = (int) [ 1, MAX ], framerate = (fraction) 25/1"));
 
 static GstStaticPadTemplate src_template = GST_STATIC_PAD_TEMPLATE(
@@ -130,9 +187,12 @@ struct GstPoissonBlendSettings {
   int y = DEFAULT_Y;
   double scale = DEFAULT_SCALE;
   int margin = DEFAULT_MARGIN;
+  GstPoissonBlendEndWith end_with = DEFAULT_END_WITH;
+  GstPoissonBlendLoop background_loop = DEFAULT_BACKGROUND_LOOP;
+  guint64 loop_max_bytes = DEFAULT_LOOP_MAX_BYTES;
 };
 
-// Where the crop goes: crop pixel (u, v) -> frame point m * (u, v, 1).
+// Where the crop goes: mouth-frame pixel (u, v) -> frame point m * (u, v, 1).
 struct GstPoissonBlendPlace {
   cv::Matx23d m;
 };
@@ -155,6 +215,37 @@ struct GstPoissonBlendState {
   std::vector<uint8_t> solver_mask;
   int solver_w = 0, solver_h = 0;
   std::vector<uint8_t> patch, mask, crop_mask;
+  cv::Mat mouth_rgb;  // an RGBA mouth's colour channels
+
+  // How the output ends: end-with, background-loop and loop-max-bytes as they were at
+  // READY->PAUSED (the frames kept depend on them from the first one on).
+  GstPoissonBlendEndWith end_with = DEFAULT_END_WITH;
+  GstPoissonBlendLoop background_loop = DEFAULT_BACKGROUND_LOOP;
+  guint64 loop_max_bytes = DEFAULT_LOOP_MAX_BYTES;
+  // Running time of the end of the latest mouth frame taken (PTS + duration).
+  GstClockTime mouth_end = GST_CLOCK_TIME_NONE;
+  // With end-with=mouth: the last background frame as it came, its PTS and duration, and the
+  // frames made after the background's end from it or from `stored`.
+  GstBuffer* last_bg = nullptr;
+  GstClockTime last_bg_pts = GST_CLOCK_TIME_NONE;
+  GstClockTime last_bg_duration = GST_CLOCK_TIME_NONE;
+  guint64 tail_frames = 0;
+  // With a background-loop too: the background's frames from the first on, as they came, up to
+  // loop_max_bytes; `truncated` once one did not fit (the later ones are not kept).
+  std::vector<GstBuffer*> stored;
+  guint64 stored_bytes = 0;
+  bool truncated = false;
+
+  void ClearTail() {
+    for (GstBuffer* b : stored) gst_buffer_unref(b);
+    stored.clear();
+    stored_bytes = 0;
+    truncated = false;
+    gst_clear_buffer(&last_bg);
+    last_bg_pts = last_bg_duration = GST_CLOCK_TIME_NONE;
+    tail_frames = 0;
+    mouth_end = GST_CLOCK_TIME_NONE;
+  }
 
   void Reset() {
     gst_clear_buffer(&mouth);
@@ -163,6 +254,7 @@ struct GstPoissonBlendState {
     solver_mask.clear();
     solver_w = solver_h = 0;
     have_bg_info = have_mouth_info = false;
+    ClearTail();
   }
 };
 
@@ -199,6 +291,8 @@ static void gst_poisson_blend_class_init(GstPoissonBlendClass* klass) {
   GstAggregatorClass* agg_class = GST_AGGREGATOR_CLASS(klass);
   const GParamFlags flags = static_cast<GParamFlags>(G_PARAM_READWRITE | G_PARAM_STATIC_STRINGS |
                                                      GST_PARAM_MUTABLE_PLAYING);
+  const GParamFlags ready_flags = static_cast<GParamFlags>(
+      G_PARAM_READWRITE | G_PARAM_STATIC_STRINGS | GST_PARAM_MUTABLE_READY);
 
   GST_DEBUG_CATEGORY_INIT(gst_poisson_blend_debug, "poissonblend", 0, "Poisson mouth blending");
 
@@ -248,13 +342,49 @@ static void gst_poisson_blend_class_init(GstPoissonBlendClass* klass) {
    * GstPoissonBlend:margin:
    *
    * Mouth pixels between the crop's edge and the blending ellipse, so that the seam lies on skin
-   * rather than on the crop's border.
+   * rather than on the crop's border. Not used for an RGBA mouth, whose alpha is the mask.
    */
   g_object_class_install_property(
       gobject_class, PROP_MARGIN,
       g_param_spec_int("margin", "Margin",
-                       "Mouth pixels between the crop's edge and the blending ellipse", 0, 1000,
-                       DEFAULT_MARGIN, flags));
+                       "Mouth pixels between the crop's edge and the blending ellipse (RGB mouth)",
+                       0, 1000, DEFAULT_MARGIN, flags));
+  /**
+   * GstPoissonBlend:end-with:
+   *
+   * Which input's end ends the output: `background` (the mouth's last frame is held until the
+   * background ends), or `mouth` (the output lasts until the end of the last mouth frame: later
+   * background frames are dropped, a background that ends first is extended as
+   * #GstPoissonBlend:background-loop says). Read at READY->PAUSED.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_END_WITH,
+      g_param_spec_enum("end-with", "End with", "Which input's end ends the output",
+                        GST_TYPE_POISSON_BLEND_END_WITH, DEFAULT_END_WITH, ready_flags));
+  /**
+   * GstPoissonBlend:background-loop:
+   *
+   * With end-with=mouth, what follows a background that ends before the mouth: `none` repeats its
+   * last frame, `loop` replays it from its first frame, `ping-pong` plays it backwards, then
+   * forwards again, and so on. Unused with end-with=background. Read at READY->PAUSED.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_BACKGROUND_LOOP,
+      g_param_spec_enum("background-loop", "Background loop",
+                        "How a background shorter than the mouth is extended (end-with=mouth)",
+                        GST_TYPE_POISSON_BLEND_LOOP, DEFAULT_BACKGROUND_LOOP, ready_flags));
+  /**
+   * GstPoissonBlend:loop-max-bytes:
+   *
+   * With a background-loop, the most bytes of background frames kept for replaying. Frames past
+   * it are not kept (a warning says so, once): the loop then replays the kept first part only.
+   * Read at READY->PAUSED.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_LOOP_MAX_BYTES,
+      g_param_spec_uint64("loop-max-bytes", "Loop max bytes",
+                          "Most bytes of background frames kept for a background-loop", 0,
+                          G_MAXUINT64, DEFAULT_LOOP_MAX_BYTES, ready_flags));
 
   gst_element_class_add_static_pad_template_with_gtype(element_class, &background_template,
                                                        GST_TYPE_AGGREGATOR_PAD);
@@ -276,6 +406,8 @@ static void gst_poisson_blend_class_init(GstPoissonBlendClass* klass) {
   agg_class->flush = GST_DEBUG_FUNCPTR(gst_poisson_blend_flush);
 
   gst_type_mark_as_plugin_api(GST_TYPE_POISSON_BLEND_PLACEMENT, static_cast<GstPluginAPIFlags>(0));
+  gst_type_mark_as_plugin_api(GST_TYPE_POISSON_BLEND_END_WITH, static_cast<GstPluginAPIFlags>(0));
+  gst_type_mark_as_plugin_api(GST_TYPE_POISSON_BLEND_LOOP, static_cast<GstPluginAPIFlags>(0));
 }
 
 static GstAggregatorPad* gst_poisson_blend_add_pad(GstPoissonBlend* self,
@@ -311,6 +443,12 @@ static void gst_poisson_blend_set_property(GObject* object, guint prop_id, const
   GstPoissonBlendSettings& p = self->state->props;
 
   GST_OBJECT_LOCK(self);
+  if ((prop_id == PROP_END_WITH || prop_id == PROP_BACKGROUND_LOOP ||
+       prop_id == PROP_LOOP_MAX_BYTES) &&
+      GST_STATE(self) > GST_STATE_READY) {
+    GST_WARNING_OBJECT(self, "%s changed in %s: it takes effect at the next READY->PAUSED",
+                       pspec->name, gst_element_state_get_name(GST_STATE(self)));
+  }
   switch (prop_id) {
     case PROP_PLACEMENT:
       p.placement = static_cast<GstPoissonBlendPlacement>(g_value_get_enum(value));
@@ -326,6 +464,15 @@ static void gst_poisson_blend_set_property(GObject* object, guint prop_id, const
       break;
     case PROP_MARGIN:
       p.margin = g_value_get_int(value);
+      break;
+    case PROP_END_WITH:
+      p.end_with = static_cast<GstPoissonBlendEndWith>(g_value_get_enum(value));
+      break;
+    case PROP_BACKGROUND_LOOP:
+      p.background_loop = static_cast<GstPoissonBlendLoop>(g_value_get_enum(value));
+      break;
+    case PROP_LOOP_MAX_BYTES:
+      p.loop_max_bytes = g_value_get_uint64(value);
       break;
     default:
       G_OBJECT_WARN_INVALID_PROPERTY_ID(object, prop_id, pspec);
@@ -356,6 +503,15 @@ static void gst_poisson_blend_get_property(GObject* object, guint prop_id, GValu
     case PROP_MARGIN:
       g_value_set_int(value, p.margin);
       break;
+    case PROP_END_WITH:
+      g_value_set_enum(value, p.end_with);
+      break;
+    case PROP_BACKGROUND_LOOP:
+      g_value_set_enum(value, p.background_loop);
+      break;
+    case PROP_LOOP_MAX_BYTES:
+      g_value_set_uint64(value, p.loop_max_bytes);
+      break;
     default:
       G_OBJECT_WARN_INVALID_PROPERTY_ID(object, prop_id, pspec);
       break;
@@ -372,18 +528,30 @@ static GstPoissonBlendSettings gst_poisson_blend_get_settings(GstPoissonBlend* s
 
 static gboolean gst_poisson_blend_start(GstAggregator* agg) {
   GstPoissonBlend* self = GST_POISSON_BLEND(agg);
+  GstPoissonBlendState* st = self->state;
+  GST_OBJECT_LOCK(self);
+  st->Reset();
+  st->end_with = st->props.end_with;
+  st->background_loop = st->props.background_loop;
+  st->loop_max_bytes = st->props.loop_max_bytes;
+  GST_OBJECT_UNLOCK(self);
+  return TRUE;
+}
+
+static gboolean gst_poisson_blend_stop(GstAggregator* agg) {
+  GstPoissonBlend* self = GST_POISSON_BLEND(agg);
   GST_OBJECT_LOCK(self);
   self->state->Reset();
   GST_OBJECT_UNLOCK(self);
   return TRUE;
 }
 
-static gboolean gst_poisson_blend_stop(GstAggregator* agg) { return gst_poisson_blend_start(agg); }
-
 static GstFlowReturn gst_poisson_blend_flush(GstAggregator* agg) {
   GstPoissonBlend* self = GST_POISSON_BLEND(agg);
   gst_clear_buffer(&self->state->mouth);
   self->state->last_place.reset();
+  // After a seek the background starts again elsewhere: what was kept is no longer its start.
+  self->state->ClearTail();
   return GST_FLOW_OK;
 }
 
@@ -405,12 +573,15 @@ static gboolean gst_poisson_blend_sink_event(GstAggregator* agg, GstAggregatorPa
       GstCaps* caps;
       GstVideoInfo info;
       gst_event_parse_caps(event, &caps);
-      if (!gst_video_info_from_caps(&info, caps) ||
-          GST_VIDEO_INFO_FORMAT(&info) != GST_VIDEO_FORMAT_RGB) {
+      const bool parsed = gst_video_info_from_caps(&info, caps);
+      const GstVideoFormat format =
+          parsed ? GST_VIDEO_INFO_FORMAT(&info) : GST_VIDEO_FORMAT_UNKNOWN;
+      if (!parsed ||
+          !(format == GST_VIDEO_FORMAT_RGB || (!is_bg && format == GST_VIDEO_FORMAT_RGBA))) {
         GST_ELEMENT_ERROR(
             self, STREAM, FORMAT,
-            ("poissonblend %s pad needs RGB video, got %s", is_bg ? "background" : "mouth",
-             gst_poisson_blend_describe_caps(caps).c_str()),
+            ("poissonblend %s pad needs %s video, got %s", is_bg ? "background" : "mouth",
+             is_bg ? "RGB" : "RGB or RGBA", gst_poisson_blend_describe_caps(caps).c_str()),
             (nullptr));
         gst_event_unref(event);
         return FALSE;
@@ -429,11 +600,14 @@ static gboolean gst_poisson_blend_sink_event(GstAggregator* agg, GstAggregatorPa
       return TRUE;
     }
     case GST_EVENT_SEGMENT:
-      // The output's segment is the background's: its timestamps pass through.
+      // The output's segment is the background's: its timestamps pass through. Ending with the
+      // mouth, the output may run past the background's stop: it has none.
       if (is_bg) {
         const GstSegment* segment;
         gst_event_parse_segment(event, &segment);
-        gst_aggregator_update_segment(agg, segment);
+        GstSegment out = *segment;
+        if (st->end_with == GST_POISSON_BLEND_END_WITH_MOUTH) out.stop = GST_CLOCK_TIME_NONE;
+        gst_aggregator_update_segment(agg, &out);
       }
       break;
     default:
@@ -482,13 +656,31 @@ static bool gst_poisson_blend_read_meta(GstBuffer* buffer, chmm::MouthObservatio
   return false;
 }
 
-// The crop -> frame map chmm::ExtractMouthCrop cuts the crop with (its inverse), for a crop of
-// w x h pixels spanning the tracker's crop extent.
-static cv::Matx23d gst_poisson_blend_pose_map(const chmm::MouthObservation& obs, int w, int h) {
+// The mouth crop inside a mouth frame of w x h: the rectangle of its `mouth` ROI meta (a lower-face
+// patch with the mouth in it), else the whole frame.
+static cv::Rect gst_poisson_blend_mouth_rect(GstBuffer* buffer, int w, int h) {
+  gpointer iter = nullptr;
+  GstMeta* meta;
+  const GQuark mouth = g_quark_from_static_string("mouth");
+  while ((meta = gst_buffer_iterate_meta_filtered(buffer, &iter,
+                                                  GST_VIDEO_REGION_OF_INTEREST_META_API_TYPE))) {
+    auto* roi = reinterpret_cast<GstVideoRegionOfInterestMeta*>(meta);
+    if (roi->roi_type != mouth || roi->w == 0 || roi->h == 0) continue;
+    return cv::Rect(static_cast<int>(roi->x), static_cast<int>(roi->y), static_cast<int>(roi->w),
+                    static_cast<int>(roi->h));
+  }
+  return cv::Rect(0, 0, w, h);
+}
+
+// The mouth frame -> background map for the tracked pose: the inverse of the map
+// chmm::ExtractMouthCrop cuts a crop with, the crop being `rect` of the mouth frame (spanning the
+// tracker's crop extent across its width).
+static cv::Matx23d gst_poisson_blend_pose_map(const chmm::MouthObservation& obs,
+                                              const cv::Rect& rect) {
   const chmm::CropSpec spec;
-  const double k = obs.scale * spec.extent / w;
+  const double k = obs.scale * spec.extent / rect.width;
   const double c = std::cos(obs.angle_rad) * k, s = std::sin(obs.angle_rad) * k;
-  const double u0 = (w - 1) / 2.0, v0 = (h - 1) / 2.0;
+  const double u0 = rect.x + (rect.width - 1) / 2.0, v0 = rect.y + (rect.height - 1) / 2.0;
   return cv::Matx23d(c, -s, obs.centre.x - c * u0 + s * v0,  //
                      s, c, obs.centre.y - s * u0 - c * v0);
 }
@@ -500,8 +692,9 @@ static bool gst_poisson_blend_blend(GstPoissonBlend* self, GstVideoFrame* frame,
   GstPoissonBlendState* st = self->state;
   const int mw = GST_VIDEO_FRAME_WIDTH(mouth), mh = GST_VIDEO_FRAME_HEIGHT(mouth);
   const int fw = GST_VIDEO_FRAME_WIDTH(frame), fh = GST_VIDEO_FRAME_HEIGHT(frame);
+  const bool rgba = GST_VIDEO_FRAME_FORMAT(mouth) == GST_VIDEO_FORMAT_RGBA;
 
-  // The patch: the frame-pixel box around the warped crop, one pixel more on each side.
+  // The patch: the frame-pixel box around the warped mouth frame, one pixel more on each side.
   double xmin = 1e300, xmax = -1e300, ymin = 1e300, ymax = -1e300;
   for (double u : {-0.5, mw - 0.5}) {
     for (double v : {-0.5, mh - 0.5}) {
@@ -521,28 +714,46 @@ static bool gst_poisson_blend_blend(GstPoissonBlend* self, GstVideoFrame* frame,
   mp(0, 2) -= px;
   mp(1, 2) -= py;
 
-  // The ellipse inscribed in the crop, `margin` pixels in from its edge.
+  // The mask in mouth-frame pixels: an RGBA mouth's alpha, else the ellipse inscribed in the
+  // frame, `margin` pixels in from its edge.
   st->crop_mask.assign(static_cast<size_t>(mw) * mh, 0);
-  const double a = mw / 2.0 - margin, b = mh / 2.0 - margin;
-  if (a > 0.0 && b > 0.0) {
+  const uint8_t* mouth_data = static_cast<const uint8_t*>(GST_VIDEO_FRAME_PLANE_DATA(mouth, 0));
+  const int mouth_stride = GST_VIDEO_FRAME_PLANE_STRIDE(mouth, 0);
+  cv::Mat src;
+  if (rgba) {
     for (int v = 0; v < mh; ++v) {
+      const uint8_t* row = mouth_data + static_cast<size_t>(v) * mouth_stride;
       for (int u = 0; u < mw; ++u) {
-        const double dx = (u + 0.5 - mw / 2.0) / a, dy = (v + 0.5 - mh / 2.0) / b;
-        if (dx * dx + dy * dy <= 1.0) st->crop_mask[static_cast<size_t>(v) * mw + u] = 255;
+        if (row[4 * u + 3] >= 128) st->crop_mask[static_cast<size_t>(v) * mw + u] = 255;
       }
     }
+    const cv::Mat src4(mh, mw, CV_8UC4, const_cast<uint8_t*>(mouth_data),
+                       static_cast<size_t>(mouth_stride));
+    cv::cvtColor(src4, st->mouth_rgb, cv::COLOR_RGBA2RGB);
+    src = st->mouth_rgb;
+  } else {
+    const double a = mw / 2.0 - margin, b = mh / 2.0 - margin;
+    if (a > 0.0 && b > 0.0) {
+      for (int v = 0; v < mh; ++v) {
+        for (int u = 0; u < mw; ++u) {
+          const double dx = (u + 0.5 - mw / 2.0) / a, dy = (v + 0.5 - mh / 2.0) / b;
+          if (dx * dx + dy * dy <= 1.0) st->crop_mask[static_cast<size_t>(v) * mw + u] = 255;
+        }
+      }
+    }
+    src = cv::Mat(mh, mw, CV_8UC3, const_cast<uint8_t*>(mouth_data),
+                  static_cast<size_t>(mouth_stride));
   }
   st->patch.assign(static_cast<size_t>(pw) * ph * 3, 0);
   st->mask.assign(static_cast<size_t>(pw) * ph, 0);
-  const cv::Mat src(mh, mw, CV_8UC3, GST_VIDEO_FRAME_PLANE_DATA(mouth, 0),
-                    static_cast<size_t>(GST_VIDEO_FRAME_PLANE_STRIDE(mouth, 0)));
   cv::Mat patch(ph, pw, CV_8UC3, st->patch.data());
   cv::warpAffine(src, patch, mp, patch.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
   const cv::Mat crop_mask(mh, mw, CV_8UC1, st->crop_mask.data());
   cv::Mat mask(ph, pw, CV_8UC1, st->mask.data());
   cv::warpAffine(crop_mask, mask, mp, mask.size(), cv::INTER_NEAREST, cv::BORDER_CONSTANT);
 
-  // One solver a distinct mask: a fixed placement keeps one; auto rebuilds when the warp changes.
+  // One solver a distinct mask: a fixed placement keeps one; auto rebuilds when the warp (or an
+  // RGBA mouth's alpha) changes.
   if (!st->solver || st->solver_w != pw || st->solver_h != ph || st->solver_mask != st->mask) {
     const auto t0 = std::chrono::steady_clock::now();
     st->solver = std::make_unique<chmm::PoissonSolver>(st->mask.data(), pw, ph, pw);
@@ -571,41 +782,90 @@ static GstClockTime gst_poisson_blend_running_time(GstAggregatorPad* pad, GstBuf
   return gst_segment_to_running_time(&pad->segment, GST_FORMAT_TIME, GST_BUFFER_PTS(buffer));
 }
 
-static GstFlowReturn gst_poisson_blend_aggregate(GstAggregator* agg, gboolean /*timeout*/) {
-  GstPoissonBlend* self = GST_POISSON_BLEND(agg);
+// Takes the mouth frames due at running time `time`: the latest not after it is held. False while
+// the mouth stream goes on with no later frame queued: whether one is due is not known yet.
+static bool gst_poisson_blend_take_mouth(GstPoissonBlend* self, GstClockTime time) {
   GstPoissonBlendState* st = self->state;
-
-  GstBuffer* bg = gst_aggregator_pad_peek_buffer(self->background);
-  if (!bg) {
-    if (gst_aggregator_pad_is_eos(self->background)) return GST_FLOW_EOS;
-    return GST_AGGREGATOR_FLOW_NEED_DATA;
-  }
-  const GstClockTime bg_time = gst_poisson_blend_running_time(self->background, bg);
-
-  // Take every mouth frame not after the background's; with none queued and the mouth stream
-  // still going, wait for one to know whether it is due.
   while (GstBuffer* next = gst_aggregator_pad_peek_buffer(self->mouthpad)) {
     const GstClockTime t = gst_poisson_blend_running_time(self->mouthpad, next);
-    if (GST_CLOCK_TIME_IS_VALID(bg_time) && GST_CLOCK_TIME_IS_VALID(t) && t > bg_time) {
-      gst_buffer_unref(next);
-      break;
-    }
     gst_buffer_unref(next);
+    if (GST_CLOCK_TIME_IS_VALID(time) && GST_CLOCK_TIME_IS_VALID(t) && t > time) return true;
     gst_buffer_replace(&st->mouth, nullptr);
     st->mouth = gst_aggregator_pad_pop_buffer(self->mouthpad);
-    if (!gst_aggregator_pad_has_buffer(self->mouthpad) &&
-        !gst_aggregator_pad_is_eos(self->mouthpad)) {
-      gst_buffer_unref(bg);
-      return GST_AGGREGATOR_FLOW_NEED_DATA;
+    if (GST_CLOCK_TIME_IS_VALID(t)) {
+      GstClockTime duration = GST_BUFFER_DURATION(st->mouth);
+      if (!GST_CLOCK_TIME_IS_VALID(duration)) {
+        GST_OBJECT_LOCK(self);
+        const int n = GST_VIDEO_INFO_FPS_N(&st->mouth_info),
+                  d = GST_VIDEO_INFO_FPS_D(&st->mouth_info);
+        GST_OBJECT_UNLOCK(self);
+        duration = n > 0 && d > 0 ? gst_util_uint64_scale_int(GST_SECOND, d, n) : 0;
+      }
+      const GstClockTime end = t + duration;
+      if (!GST_CLOCK_TIME_IS_VALID(st->mouth_end) || end > st->mouth_end) st->mouth_end = end;
     }
   }
-  if (!gst_aggregator_pad_has_buffer(self->mouthpad) &&
-      !gst_aggregator_pad_is_eos(self->mouthpad)) {
-    gst_buffer_unref(bg);
-    return GST_AGGREGATOR_FLOW_NEED_DATA;
+  return gst_aggregator_pad_is_eos(self->mouthpad);
+}
+
+// With end-with=mouth, once the mouth stream is over: true when a frame at running time `time`
+// (NONE: unknown) lies at or after the end of the last mouth frame, so that the output ends.
+static bool gst_poisson_blend_past_mouth(GstPoissonBlend* self, GstClockTime time) {
+  GstPoissonBlendState* st = self->state;
+  if (gst_aggregator_pad_has_buffer(self->mouthpad)) return false;  // a later mouth frame waits
+  if (!GST_CLOCK_TIME_IS_VALID(st->mouth_end)) return true;         // no mouth frame at all
+  return GST_CLOCK_TIME_IS_VALID(time) && time >= st->mouth_end;
+}
+
+// A background frame kept beyond its output (end-with=mouth). A buffer from upstream's pool is
+// copied, so that holding it does not starve the pool.
+static GstBuffer* gst_poisson_blend_keepable(GstBuffer* bg) {
+  return bg->pool ? gst_buffer_copy_deep(bg) : gst_buffer_ref(bg);
+}
+
+// With end-with=mouth: remembers background frame `bg` (as it came) for the output's tail.
+static void gst_poisson_blend_keep(GstPoissonBlend* self, GstBuffer* bg) {
+  GstPoissonBlendState* st = self->state;
+  GstBuffer* kept = gst_poisson_blend_keepable(bg);
+  gst_buffer_replace(&st->last_bg, kept);
+  st->last_bg_pts = GST_BUFFER_PTS(bg);
+  if (GST_BUFFER_DURATION_IS_VALID(bg)) st->last_bg_duration = GST_BUFFER_DURATION(bg);
+  if (st->background_loop != GST_POISSON_BLEND_LOOP_NONE && !st->truncated) {
+    const guint64 size = gst_buffer_get_size(bg);
+    if (st->stored_bytes + size <= st->loop_max_bytes) {
+      st->stored.push_back(gst_buffer_ref(kept));
+      st->stored_bytes += size;
+    } else {
+      st->truncated = true;
+      GST_ELEMENT_WARNING(
+          self, RESOURCE, NO_SPACE_LEFT,
+          ("poissonblend keeps only the first %u background frames for its "
+           "background-loop (loop-max-bytes=%" G_GUINT64_FORMAT "): a loop replays those",
+           static_cast<unsigned>(st->stored.size()), st->loop_max_bytes),
+          (nullptr));
+    }
   }
-  gst_buffer_unref(bg);
-  bg = gst_aggregator_pad_pop_buffer(self->background);
+  gst_buffer_unref(kept);
+}
+
+// The background frame that the `k`-th frame after the background's end (k = 0, 1, ...) repeats.
+static GstBuffer* gst_poisson_blend_tail_source(GstPoissonBlendState* st, guint64 k) {
+  const guint64 n = st->stored.size();
+  if (st->background_loop == GST_POISSON_BLEND_LOOP_NONE || n == 0) return st->last_bg;
+  if (st->background_loop == GST_POISSON_BLEND_LOOP_LOOP) return st->stored[k % n];
+  if (n == 1) return st->stored[0];
+  // Positions q in 0, 1, ..., n-1, n-2, ..., 1, 0, 1, ... (period 2 (n - 1)). The background
+  // played q = 0 .. n-1, so the tail starts at q = n (frame n-2), unless frames were not kept:
+  // then it jumps back to the last kept one, q = n-1.
+  const guint64 period = 2 * (n - 1);
+  const guint64 r = ((st->truncated ? n - 1 : n) + k) % period;
+  return st->stored[r < n ? r : period - r];
+}
+
+// Blends the held mouth into background frame `bg` (transfer full) and pushes it.
+static GstFlowReturn gst_poisson_blend_output(GstPoissonBlend* self, GstBuffer* bg) {
+  GstAggregator* agg = GST_AGGREGATOR(self);
+  GstPoissonBlendState* st = self->state;
 
   GST_OBJECT_LOCK(self);
   const bool have_info = st->have_bg_info && st->have_mouth_info;
@@ -624,13 +884,13 @@ static GstFlowReturn gst_poisson_blend_aggregate(GstAggregator* agg, gboolean /*
     } else {
       chmm::MouthObservation obs;
       if (gst_poisson_blend_read_meta(bg, &obs)) {
-        st->last_place = GstPoissonBlendPlace{gst_poisson_blend_pose_map(obs, mw, mh)};
+        const cv::Rect rect = gst_poisson_blend_mouth_rect(st->mouth, mw, mh);
+        st->last_place = GstPoissonBlendPlace{gst_poisson_blend_pose_map(obs, rect)};
       }
       if (st->last_place) m = st->last_place->m;
     }
   }
 
-  GstFlowReturn ret = GST_FLOW_OK;
   if (m) {
     bg = gst_buffer_make_writable(bg);
     GstVideoFrame frame, mouth;
@@ -674,9 +934,110 @@ static GstFlowReturn gst_poisson_blend_aggregate(GstAggregator* agg, gboolean /*
   }
 
   if (GST_BUFFER_PTS_IS_VALID(bg)) {
+    GST_OBJECT_LOCK(self);
     GST_AGGREGATOR_PAD(agg->srcpad)->segment.position =
         GST_BUFFER_PTS(bg) + (GST_BUFFER_DURATION_IS_VALID(bg) ? GST_BUFFER_DURATION(bg) : 0);
+    GST_OBJECT_UNLOCK(self);
   }
-  ret = gst_aggregator_finish_buffer(agg, bg);
-  return ret;
+  GST_LOG_OBJECT(self, "pushing %" GST_PTR_FORMAT, bg);
+  return gst_aggregator_finish_buffer(agg, bg);
+}
+
+// With end-with=mouth after the background's EOS: the next frame of the tail, made from a kept
+// background frame, as far as the mouth's queued frames allow; EOS at the mouth's end.
+static GstFlowReturn gst_poisson_blend_tail(GstPoissonBlend* self) {
+  GstPoissonBlendState* st = self->state;
+  if (!st->last_bg) {
+    // An empty mouth stream asks for no frame at all: see it end before calling this an error.
+    if (!gst_poisson_blend_take_mouth(self, GST_CLOCK_TIME_NONE)) {
+      return GST_AGGREGATOR_FLOW_NEED_DATA;
+    }
+    if (!GST_CLOCK_TIME_IS_VALID(st->mouth_end)) return GST_FLOW_EOS;
+    GST_ELEMENT_ERROR(self, STREAM, FAILED,
+                      ("poissonblend's background ended before its first frame: nothing to put "
+                       "the mouth in (end-with=mouth)"),
+                      (nullptr));
+    return GST_FLOW_ERROR;
+  }
+  if (!GST_CLOCK_TIME_IS_VALID(st->last_bg_pts)) {
+    GST_DEBUG_OBJECT(self, "the background's frames have no timestamps: it ends the output");
+    return GST_FLOW_EOS;
+  }
+
+  // The tail's k-th frame (1-based) is k frame durations after the background's last frame.
+  GST_OBJECT_LOCK(self);
+  const int fps_n = GST_VIDEO_INFO_FPS_N(&st->bg_info), fps_d = GST_VIDEO_INFO_FPS_D(&st->bg_info);
+  GST_OBJECT_UNLOCK(self);
+  auto offset = [&](guint64 k) -> GstClockTime {
+    if (fps_n > 0 && fps_d > 0) {
+      return gst_util_uint64_scale(k, static_cast<guint64>(fps_d) * GST_SECOND,
+                                   static_cast<guint64>(fps_n));
+    }
+    const GstClockTime d = GST_CLOCK_TIME_IS_VALID(st->last_bg_duration) && st->last_bg_duration > 0
+                               ? st->last_bg_duration
+                               : 40 * GST_MSECOND;  // the mouth's frame period
+    return k * d;
+  };
+  const guint64 k = st->tail_frames + 1;
+  const GstClockTime pts = st->last_bg_pts + offset(k);
+  guint64 time = GST_CLOCK_TIME_NONE;
+  if (gst_segment_to_running_time_full(&self->background->segment, GST_FORMAT_TIME, pts, &time) !=
+      1) {
+    time = GST_CLOCK_TIME_NONE;
+  }
+  if (!GST_CLOCK_TIME_IS_VALID(time)) {
+    GST_DEBUG_OBJECT(self, "no running time for the tail's PTS %" GST_TIME_FORMAT ": output ends",
+                     GST_TIME_ARGS(pts));
+    return GST_FLOW_EOS;
+  }
+  if (!gst_poisson_blend_take_mouth(self, time)) return GST_AGGREGATOR_FLOW_NEED_DATA;
+  if (gst_poisson_blend_past_mouth(self, time)) {
+    GST_DEBUG_OBJECT(self,
+                     "the mouth ended at %" GST_TIME_FORMAT " after %" G_GUINT64_FORMAT
+                     " frames past the background's end",
+                     GST_TIME_ARGS(st->mouth_end), st->tail_frames);
+    st->ClearTail();
+    return GST_FLOW_EOS;
+  }
+
+  GstBuffer* out = gst_buffer_copy(gst_poisson_blend_tail_source(st, st->tail_frames));
+  GST_BUFFER_PTS(out) = pts;
+  GST_BUFFER_DTS(out) = GST_CLOCK_TIME_NONE;
+  GST_BUFFER_DURATION(out) = offset(k + 1) - offset(k);
+  GST_BUFFER_OFFSET(out) = GST_BUFFER_OFFSET_NONE;
+  GST_BUFFER_OFFSET_END(out) = GST_BUFFER_OFFSET_NONE;
+  GST_BUFFER_FLAG_UNSET(out, GST_BUFFER_FLAG_DISCONT);
+  GST_BUFFER_FLAG_UNSET(out, GST_BUFFER_FLAG_RESYNC);
+  st->tail_frames = k;
+  return gst_poisson_blend_output(self, out);
+}
+
+static GstFlowReturn gst_poisson_blend_aggregate(GstAggregator* agg, gboolean /*timeout*/) {
+  GstPoissonBlend* self = GST_POISSON_BLEND(agg);
+  GstPoissonBlendState* st = self->state;
+  const bool end_with_mouth = st->end_with == GST_POISSON_BLEND_END_WITH_MOUTH;
+
+  GstBuffer* bg = gst_aggregator_pad_peek_buffer(self->background);
+  if (!bg) {
+    if (!gst_aggregator_pad_is_eos(self->background)) return GST_AGGREGATOR_FLOW_NEED_DATA;
+    return end_with_mouth ? gst_poisson_blend_tail(self) : GST_FLOW_EOS;
+  }
+  const GstClockTime bg_time = gst_poisson_blend_running_time(self->background, bg);
+  gst_buffer_unref(bg);
+
+  // Take every mouth frame not after the background's; with none queued and the mouth stream
+  // still going, wait for one to know whether it is due.
+  if (!gst_poisson_blend_take_mouth(self, bg_time)) return GST_AGGREGATOR_FLOW_NEED_DATA;
+  if (end_with_mouth && gst_poisson_blend_past_mouth(self, bg_time)) {
+    GST_DEBUG_OBJECT(self,
+                     "background frame at %" GST_TIME_FORMAT
+                     " is past the mouth's end %" GST_TIME_FORMAT ": output ends",
+                     GST_TIME_ARGS(bg_time), GST_TIME_ARGS(st->mouth_end));
+    gst_aggregator_pad_drop_buffer(self->background);
+    st->ClearTail();
+    return GST_FLOW_EOS;
+  }
+  bg = gst_aggregator_pad_pop_buffer(self->background);
+  if (end_with_mouth) gst_poisson_blend_keep(self, bg);
+  return gst_poisson_blend_output(self, bg);
 }

@@ -4,16 +4,24 @@
 // its EOS, pass-through before the first mouth frame, auto placement following a moving
 // `mouth` ROI meta (mouthtrack's `chmm/mouth` structure), EOS from the background, and a
 // 361 x 287 background (rows of 1083 bytes padded to 1084) with a 15 x 10 mouth (45 to 48).
+// Then an RGBA mouth's alpha as the mask, the mouth frame's own `mouth` ROI meta as the crop
+// rectangle, and end-with=mouth: the output cut at the mouth's end, or a shorter background
+// extended (last frame, loop, ping-pong; the kept frames limited by loop-max-bytes, cleared by a
+// flush). Those runs push each input from a thread of its own: an aggregator pad holds one buffer,
+// so a push waits until the element takes the one before.
 #include <gst/check/gstharness.h>
 #include <gst/gst.h>
 #include <gst/video/gstvideometa.h>
 #include <gst/video/video.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <functional>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "gsttest.h"
@@ -112,7 +120,8 @@ Changed Diff(const std::vector<uint8_t>& in, const std::vector<uint8_t>& out) {
 class PoissonBlendTest : public chmm::test::GstTest {
  protected:
   // properties: "placement", "x", ... as name=value pairs set with gst_util_set_object_arg.
-  void Start(std::vector<std::pair<const char*, const char*>> props = {}) {
+  void Start(std::vector<std::pair<const char*, const char*>> props = {},
+             const char* mouth_caps = kMouthCaps) {
     GstElement* el = gst_element_factory_make("poissonblend", nullptr);
     ASSERT_TRUE(el);
     for (auto& [k, v] : props) gst_util_set_object_arg(G_OBJECT(el), k, v);
@@ -121,7 +130,7 @@ class PoissonBlendTest : public chmm::test::GstTest {
     mouth_.reset(gst_harness_new_with_element(el, "mouth", nullptr));
     gst_object_unref(el);
     gst_harness_set_src_caps_str(bg_.get(), kBgCaps);
-    gst_harness_set_src_caps_str(mouth_.get(), kMouthCaps);
+    gst_harness_set_src_caps_str(mouth_.get(), mouth_caps);
   }
   void PushBg(GstBuffer* b) { ASSERT_EQ(gst_harness_push(bg_.get(), b), GST_FLOW_OK); }
   void PushMouth(GstBuffer* b) { ASSERT_EQ(gst_harness_push(mouth_.get(), b), GST_FLOW_OK); }
@@ -136,6 +145,42 @@ class PoissonBlendTest : public chmm::test::GstTest {
     }
   }
 
+  // Pushes make(0) .. make(n - 1) into `h` from a thread of its own, then EOS if `eos`; stops at
+  // the first push that is not OK (the output has ended). *pushed gets the count pushed OK.
+  static std::thread Feed(GstHarness* h, int n, std::function<GstBuffer*(int)> make, int* pushed,
+                          bool eos = true) {
+    return std::thread([h, n, make, pushed, eos] {
+      int i = 0;
+      while (i < n && gst_harness_push(h, make(i)) == GST_FLOW_OK) ++i;
+      if (i == n && eos) gst_harness_push_event(h, gst_event_new_eos());
+      *pushed = i;
+    });
+  }
+  // Waits for the output's EOS, skipping other events (false if none came within the harness's
+  // 60 s), then takes every buffer, all of which came before it.
+  bool PullUntilEos(std::vector<GstPtr<GstBuffer>>* out) {
+    bool eos = false;
+    while (GstPtr<GstEvent> ev{gst_harness_pull_event(bg_.get())}) {
+      if (GST_EVENT_TYPE(ev.get()) == GST_EVENT_EOS) {
+        eos = true;
+        break;
+      }
+    }
+    while (GstBuffer* b = gst_harness_try_pull(bg_.get())) out->emplace_back(b);
+    return eos;
+  }
+  // The WARNING messages on the bus so far, their texts.
+  std::vector<std::string> Warnings() {
+    std::vector<std::string> texts;
+    while (GstPtr<GstMessage> m{gst_bus_pop_filtered(bus(), GST_MESSAGE_WARNING)}) {
+      GError* error = nullptr;
+      gst_message_parse_warning(m.get(), &error, nullptr);
+      texts.push_back(error ? error->message : "");
+      g_clear_error(&error);
+    }
+    return texts;
+  }
+
   GstPtr<GstHarness> mouth_;  // torn down first
   GstPtr<GstHarness> bg_;
   ~PoissonBlendTest() override {
@@ -143,6 +188,16 @@ class PoissonBlendTest : public chmm::test::GstTest {
     bg_.reset();
   }
 };
+
+// The nick of enum property `name`'s value.
+std::string Nick(GstElement* el, const char* name) {
+  GParamSpec* spec = g_object_class_find_property(G_OBJECT_GET_CLASS(el), name);
+  if (!spec || !G_IS_PARAM_SPEC_ENUM(spec)) return "(no enum property " + std::string(name) + ")";
+  gint v = -1;
+  g_object_get(el, name, &v, nullptr);
+  const GEnumValue* ev = g_enum_get_value(G_PARAM_SPEC_ENUM(spec)->enum_class, v);
+  return ev ? ev->value_nick : "(bad value)";
+}
 
 TEST(PoissonBlendPlugin, HasItsPadsAndDefaults) {
   GstPtr<GstElement> el(gst_element_factory_make("poissonblend", nullptr));
@@ -164,6 +219,11 @@ TEST(PoissonBlendPlugin, HasItsPadsAndDefaults) {
       }());
   ASSERT_TRUE(ev);
   EXPECT_STREQ(ev->value_nick, "auto");
+  EXPECT_EQ(Nick(el.get(), "end-with"), "background");
+  EXPECT_EQ(Nick(el.get(), "background-loop"), "none");
+  guint64 max_bytes = 0;
+  g_object_get(el.get(), "loop-max-bytes", &max_bytes, nullptr);
+  EXPECT_EQ(max_bytes, guint64{256} << 20);
   for (const char* name : {"background", "mouth", "src"}) {
     GstPtr<GstPad> pad(gst_element_get_static_pad(el.get(), name));
     ASSERT_TRUE(pad) << name;
@@ -180,6 +240,12 @@ TEST(PoissonBlendPlugin, HasItsPadsAndDefaults) {
   GstPtr<GstCaps> caps(gst_pad_query_caps(mouth.get(), nullptr));
   GstPtr<GstCaps> other(gst_caps_from_string("video/x-raw, format=RGB, framerate=30/1"));
   EXPECT_FALSE(gst_caps_can_intersect(caps.get(), other.get()));
+  // RGBA on the mouth pad only: its alpha is the mask.
+  GstPtr<GstCaps> rgba(gst_caps_from_string("video/x-raw, format=RGBA, framerate=25/1"));
+  EXPECT_TRUE(gst_caps_can_intersect(caps.get(), rgba.get()));
+  GstPtr<GstPad> background(gst_element_get_static_pad(el.get(), "background"));
+  GstPtr<GstCaps> bg_caps(gst_pad_query_caps(background.get(), nullptr));
+  EXPECT_FALSE(gst_caps_can_intersect(bg_caps.get(), rgba.get()));
 }
 
 TEST_F(PoissonBlendTest, FixedPlacementPutsTheMouthWhereAskedAndLeavesTheRest) {
@@ -355,6 +421,356 @@ TEST_F(PoissonBlendTest, AutoPlacementFollowsTheMouthMeta) {
           << "frame " << i << " pixel " << x << "," << y;
     }
   }
+}
+
+// An RGBA mouth of w x h: Frame's stripes in colour, alpha(u, v) in alpha.
+GstBuffer* RgbaMouth(int w, int h, GstClockTime pts,
+                     const std::function<uint8_t(int, int)>& alpha) {
+  GstVideoInfo info;
+  gst_video_info_set_format(&info, GST_VIDEO_FORMAT_RGBA, w, h);
+  GstBuffer* buf = gst_buffer_new_allocate(nullptr, GST_VIDEO_INFO_SIZE(&info), nullptr);
+  GstMapInfo map;
+  gst_buffer_map(buf, &map, GST_MAP_WRITE);
+  memset(map.data, 0, map.size);
+  for (int y = 0; y < h; ++y) {
+    uint8_t* row = map.data + static_cast<size_t>(y) * GST_VIDEO_INFO_PLANE_STRIDE(&info, 0);
+    for (int x = 0; x < w; ++x) {
+      for (int c = 0; c < 3; ++c) row[4 * x + c] = ((x / 2 + c) % 2) ? 230 : 20;
+      row[4 * x + 3] = alpha(x, y);
+    }
+  }
+  gst_buffer_unmap(buf, &map);
+  GST_BUFFER_PTS(buf) = pts;
+  GST_BUFFER_DURATION(buf) = 40 * kMs;
+  return buf;
+}
+
+const char* kRgbaMouthCaps = "video/x-raw, format=RGBA, width=15, height=10, framerate=25/1";
+
+TEST_F(PoissonBlendTest, AnRgbaMouthsAlphaIsTheMask) {
+  // margin would shrink an ellipse to nothing: with RGBA it is not used.
+  Start({{"placement", "fixed"}, {"x", "100"}, {"y", "80"}, {"margin", "5"}}, kRgbaMouthCaps);
+  // Inside: the rectangle 1 <= u <= 12, 1 <= v <= 8 (alpha 128 on its left column, 127 just right
+  // of it); the second frame keeps its left half.
+  auto rect = [](int u, int v) -> uint8_t {
+    if (v < 1 || v > 8) return 0;
+    return u == 1 ? 128 : u == 13 ? 127 : (u >= 2 && u <= 12) ? 255 : 0;
+  };
+  auto half = [&](int u, int v) -> uint8_t { return u <= 6 ? rect(u, v) : 0; };
+  PushMouth(RgbaMouth(kMw, kMh, 0, rect));
+  std::vector<std::vector<uint8_t>> before;
+  GstBuffer* in = Bg(0);
+  before.push_back(Bytes(in));
+  PushBg(in);
+  PushMouth(RgbaMouth(kMw, kMh, 40 * kMs, half));
+  GstPtr<GstBuffer> out0 = Pull();
+  ASSERT_TRUE(out0);
+  in = Bg(40 * kMs);
+  before.push_back(Bytes(in));
+  PushBg(in);
+  ASSERT_TRUE(gst_harness_push_event(mouth_.get(), gst_event_new_eos()));
+  GstPtr<GstBuffer> out1 = Pull();
+  ASSERT_TRUE(out1);
+
+  for (int f = 0; f < 2; ++f) {
+    const Changed c = Diff(before[f], Bytes(f == 0 ? out0.get() : out1.get()));
+    const int x_last = f == 0 ? 112 : 106;
+    const int inside = (x_last - 101 + 1) * 8;
+    // Nothing outside the alpha changes, bit for bit; nearly everything inside does.
+    for (auto [x, y] : c.pixels) {
+      EXPECT_TRUE(x >= 101 && x <= x_last && y >= 81 && y <= 88)
+          << "frame " << f << " pixel " << x << "," << y;
+    }
+    EXPECT_GE(c.count, inside * 9 / 10) << "frame " << f;
+    // The corners are in: no ellipse.
+    auto changed = [&](int x, int y) {
+      return std::find(c.pixels.begin(), c.pixels.end(), std::make_pair(x, y)) != c.pixels.end();
+    };
+    EXPECT_TRUE(changed(101, 81)) << "frame " << f;
+    EXPECT_TRUE(changed(101, 88)) << "frame " << f;
+    EXPECT_TRUE(changed(x_last, 81)) << "frame " << f;
+    EXPECT_TRUE(changed(x_last, 88)) << "frame " << f;
+  }
+}
+
+// A mouth frame of 31 x 21 whose mouth crop is the 15 x 10 rectangle at (4, 9): off-centre.
+constexpr int kPatchW = 31, kPatchH = 21;
+constexpr int kRectX = 4, kRectY = 9;
+
+TEST_F(PoissonBlendTest, TheMouthFramesRoiMetaIsTheCropThatAutoPlacementMaps) {
+  Start({}, "video/x-raw, format=RGBA, width=31, height=21, framerate=25/1");
+  // Alpha covers the rectangle only, so the changed pixels show where it went.
+  auto alpha = [](int u, int v) -> uint8_t {
+    return u >= kRectX && u < kRectX + kMw && v >= kRectY && v < kRectY + kMh ? 255 : 0;
+  };
+  auto patch = [&](GstClockTime pts) {
+    GstBuffer* b = RgbaMouth(kPatchW, kPatchH, pts, alpha);
+    gst_buffer_add_video_region_of_interest_meta(b, "mouth", kRectX, kRectY, kMw, kMh);
+    return b;
+  };
+  const double cx = 180, cy = 140, angle = 0.3, k = 2.0;
+  PushMouth(patch(0));
+  GstBuffer* in = Bg(0);
+  const std::vector<uint8_t> before = Bytes(in);
+  AddMouthMeta(in, cx, cy, angle, ScaleFor(k));  // k = scale * 1.4 / w, w the rectangle's
+  PushBg(in);
+  PushMouth(patch(1000 * kMs));
+  GstPtr<GstBuffer> out = Pull();
+  ASSERT_TRUE(out);
+  const Changed c = Diff(before, Bytes(out.get()));
+  ASSERT_GT(c.count, 0);
+  // The rectangle's centre goes to the tracked centre (the whole frame's would put it
+  // k * |(4, -3.5)| = 10.6 pixels away).
+  EXPECT_NEAR(c.cx, cx, 1.0);
+  EXPECT_NEAR(c.cy, cy, 1.0);
+  // Each changed pixel maps back into the rectangle: (u, v) = R(-angle) (p - centre) / k +
+  // the rectangle's centre (a pixel of slack for the nearest-neighbour warp).
+  const double cs = std::cos(angle), sn = std::sin(angle);
+  const double u0 = kRectX + (kMw - 1) / 2.0, v0 = kRectY + (kMh - 1) / 2.0;
+  for (auto [x, y] : c.pixels) {
+    const double dx = x - cx, dy = y - cy;
+    const double u = (cs * dx + sn * dy) / k + u0, v = (-sn * dx + cs * dy) / k + v0;
+    EXPECT_GE(u, kRectX - 0.5 - 1.0 / k) << x << "," << y;
+    EXPECT_LE(u, kRectX + kMw - 0.5 + 1.0 / k) << x << "," << y;
+    EXPECT_GE(v, kRectY - 0.5 - 1.0 / k) << x << "," << y;
+    EXPECT_LE(v, kRectY + kMh - 0.5 + 1.0 / k) << x << "," << y;
+  }
+}
+
+TEST_F(PoissonBlendTest, AnRgbMouthWithTheMetaKeepsItsEllipseAroundTheWholeFrame) {
+  Start({}, "video/x-raw, format=RGB, width=31, height=21, framerate=25/1");
+  auto patch = [&](GstClockTime pts) {
+    GstBuffer* b = Frame(kPatchW, kPatchH, pts, 40 * kMs, true);
+    gst_buffer_add_video_region_of_interest_meta(b, "mouth", kRectX, kRectY, kMw, kMh);
+    return b;
+  };
+  PushMouth(patch(0));
+  GstBuffer* in = Bg(0);
+  const std::vector<uint8_t> before = Bytes(in);
+  AddMouthMeta(in, 180, 140, 0.0, ScaleFor(1.0));
+  PushBg(in);
+  PushMouth(patch(1000 * kMs));
+  GstPtr<GstBuffer> out = Pull();
+  ASSERT_TRUE(out);
+  const Changed c = Diff(before, Bytes(out.get()));
+  ASSERT_GT(c.count, 0);
+  // The ellipse is the whole frame's, centred at (15, 10): (15 - 11, 10 - 13.5) from the
+  // rectangle's centre, which goes to (180, 140).
+  EXPECT_NEAR(c.cx, 184.0, 1.0);
+  EXPECT_NEAR(c.cy, 136.5, 1.0);
+}
+
+// Backgrounds of one grey level each, Fill(i), with a `mouth` meta at x = MetaX(i).
+uint8_t Fill(int i) { return static_cast<uint8_t>(40 + 20 * i); }
+double MetaX(int i) { return 60.0 + 40.0 * i; }
+GstBuffer* FlatBg(int i, GstClockTime pts) {
+  const GstVideoInfo info = Info(kBgW, kBgH);
+  GstBuffer* buf = gst_buffer_new_allocate(nullptr, GST_VIDEO_INFO_SIZE(&info), nullptr);
+  gst_buffer_memset(buf, 0, Fill(i), GST_VIDEO_INFO_SIZE(&info));
+  GST_BUFFER_PTS(buf) = pts;
+  GST_BUFFER_DURATION(buf) = 20 * kMs;
+  AddMouthMeta(buf, MetaX(i), 120, 0.0, ScaleFor(1.0));
+  return buf;
+}
+
+// Checks that output `out` (number i) is background frame `e` with the mouth placed by e's meta.
+void ExpectBackground(GstBuffer* out, size_t i, int e) {
+  const std::vector<uint8_t> bytes = Bytes(out);
+  EXPECT_EQ(bytes[0], Fill(e)) << "output " << i << " is not background frame " << e;
+  const Changed c = Diff(Bytes(GstPtr<GstBuffer>(FlatBg(e, 0)).get()), bytes);
+  EXPECT_GT(c.count, 0) << "output " << i;
+  EXPECT_NEAR(c.cx, MetaX(e), 1.0) << "output " << i;
+  gpointer iter = nullptr;
+  GstMeta* meta =
+      gst_buffer_iterate_meta_filtered(out, &iter, GST_VIDEO_REGION_OF_INTEREST_META_API_TYPE);
+  ASSERT_TRUE(meta) << "output " << i;
+  GstStructure* s = gst_video_region_of_interest_meta_get_param(
+      reinterpret_cast<GstVideoRegionOfInterestMeta*>(meta), "chmm/mouth");
+  ASSERT_TRUE(s) << "output " << i;
+  double x = 0.0;
+  ASSERT_TRUE(gst_structure_get_double(s, "centre-x", &x));
+  EXPECT_EQ(x, MetaX(e)) << "output " << i;
+}
+
+// end-with=mouth over 4 background frames (0 .. 60 ms at 50/1) and 5 mouth frames (to 200 ms):
+// the output is 10 frames, 20 ms apart, and then EOS.
+struct TailRun {
+  std::vector<GstPtr<GstBuffer>> out;
+  bool eos = false;
+  int bg_pushed = 0, mouth_pushed = 0;  // buffers the element took
+};
+
+class PoissonBlendTailTest : public PoissonBlendTest {
+ protected:
+  // Every background frame goes in; every mouth frame too unless the background ends the output.
+  TailRun Run(int n_bg, int n_mouth, bool mouth_ends = true) {
+    TailRun r;
+    std::thread mouth = Feed(
+        mouth_.get(), n_mouth, [](int i) { return Mouth(i * 40 * kMs); }, &r.mouth_pushed);
+    std::thread bg = Feed(
+        bg_.get(), n_bg, [](int i) { return FlatBg(i, i * 20 * kMs); }, &r.bg_pushed);
+    r.eos = PullUntilEos(&r.out);
+    mouth.join();
+    bg.join();
+    EXPECT_EQ(r.bg_pushed, n_bg);
+    if (mouth_ends) {
+      EXPECT_EQ(r.mouth_pushed, n_mouth);
+    }
+    return r;
+  }
+  void ExpectSequence(const TailRun& r, const std::vector<int>& sequence) {
+    EXPECT_TRUE(r.eos);
+    ASSERT_EQ(r.out.size(), sequence.size());
+    for (size_t i = 0; i < r.out.size(); ++i) {
+      EXPECT_EQ(GST_BUFFER_PTS(r.out[i].get()), i * 20 * kMs) << "output " << i;
+      EXPECT_EQ(GST_BUFFER_DURATION(r.out[i].get()), 20 * kMs) << "output " << i;
+      ExpectBackground(r.out[i].get(), i, sequence[i]);
+    }
+  }
+};
+
+TEST_F(PoissonBlendTailTest, EndingWithTheMouthCutsALongerBackground) {
+  Start({{"end-with", "mouth"}, {"placement", "fixed"}, {"x", "100"}, {"y", "80"}});
+  TailRun r;
+  int bg_pushed = 0, mouth_pushed = 0;
+  std::thread mouth = Feed(
+      mouth_.get(), 5, [](int i) { return Mouth(i * 40 * kMs, i); }, &mouth_pushed);
+  std::thread bg = Feed(
+      bg_.get(), 20, [](int i) { return Bg(i * 20 * kMs); }, &bg_pushed);
+  r.eos = PullUntilEos(&r.out);
+  mouth.join();
+  bg.join();
+  EXPECT_TRUE(r.eos);
+  // The last mouth frame ends at 200 ms: the background frames before it, then EOS; the frames
+  // from 200 ms on are refused (the push returns EOS).
+  ASSERT_EQ(r.out.size(), 10u);
+  for (size_t i = 0; i < r.out.size(); ++i) {
+    EXPECT_EQ(GST_BUFFER_PTS(r.out[i].get()), i * 20 * kMs);
+  }
+  EXPECT_NE(Bytes(r.out[9].get()), Bytes(GstPtr<GstBuffer>(Bg(180 * kMs)).get()));  // mouth held
+  EXPECT_EQ(mouth_pushed, 5);
+  EXPECT_LT(bg_pushed, 20);
+  EXPECT_TRUE(Warnings().empty());
+}
+
+TEST_F(PoissonBlendTailTest, AShorterBackgroundRepeatsItsLastFrame) {
+  // Nothing is kept for a loop: loop-max-bytes=0 is no reason to warn.
+  Start({{"end-with", "mouth"}, {"loop-max-bytes", "0"}});
+  ExpectSequence(Run(4, 5), {0, 1, 2, 3, 3, 3, 3, 3, 3, 3});
+  EXPECT_TRUE(Warnings().empty());
+}
+
+TEST_F(PoissonBlendTailTest, AShorterBackgroundLoops) {
+  Start({{"end-with", "mouth"}, {"background-loop", "loop"}});
+  ExpectSequence(Run(4, 5), {0, 1, 2, 3, 0, 1, 2, 3, 0, 1});
+  EXPECT_TRUE(Warnings().empty());
+}
+
+TEST_F(PoissonBlendTailTest, AShorterBackgroundPingPongs) {
+  Start({{"end-with", "mouth"}, {"background-loop", "ping-pong"}});
+  ExpectSequence(Run(4, 5), {0, 1, 2, 3, 2, 1, 0, 1, 2, 3});
+  EXPECT_TRUE(Warnings().empty());
+}
+
+TEST_F(PoissonBlendTailTest, AOneFrameBackgroundPingPongsOnThatFrame) {
+  Start({{"end-with", "mouth"}, {"background-loop", "ping-pong"}});
+  ExpectSequence(Run(1, 2), {0, 0, 0, 0});
+}
+
+TEST_F(PoissonBlendTailTest, EndingWithTheBackgroundIgnoresTheLoop) {
+  Start({{"background-loop", "loop"}});
+  ExpectSequence(Run(4, 5, false), {0, 1, 2, 3});
+}
+
+// Room for two frames: the loop replays those, with one warning.
+std::string TwoFrames() {
+  const GstVideoInfo info = Info(kBgW, kBgH);
+  return std::to_string(2 * GST_VIDEO_INFO_SIZE(&info) + 1);
+}
+
+TEST_F(PoissonBlendTailTest, LoopMaxBytesLimitsTheLoopToTheFirstFrames) {
+  const std::string max_bytes = TwoFrames();
+  Start(
+      {{"end-with", "mouth"}, {"background-loop", "loop"}, {"loop-max-bytes", max_bytes.c_str()}});
+  ExpectSequence(Run(4, 5), {0, 1, 2, 3, 0, 1, 0, 1, 0, 1});
+  const std::vector<std::string> warnings = Warnings();
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_NE(warnings[0].find("first 2 background frames"), std::string::npos) << warnings[0];
+  EXPECT_NE(warnings[0].find("loop-max-bytes"), std::string::npos) << warnings[0];
+}
+
+TEST_F(PoissonBlendTailTest, LoopMaxBytesLimitsThePingPongToTheFirstFrames) {
+  const std::string max_bytes = TwoFrames();
+  Start({{"end-with", "mouth"},
+         {"background-loop", "ping-pong"},
+         {"loop-max-bytes", max_bytes.c_str()}});
+  // From frame 3 back to the last one kept, 1, then back and forth over 0 and 1.
+  ExpectSequence(Run(4, 5), {0, 1, 2, 3, 1, 0, 1, 0, 1, 0});
+  EXPECT_EQ(Warnings().size(), 1u);
+}
+
+TEST_F(PoissonBlendTailTest, AFlushClearsTheKeptBackground) {
+  Start({{"end-with", "mouth"}, {"background-loop", "loop"}});
+  // Four frames go through (and are kept) while the mouth's second frame, at 1 s, waits.
+  int mouth_pushed = 0;
+  std::thread mouth = Feed(
+      mouth_.get(), 2, [](int i) { return Mouth(i * 1000 * kMs); }, &mouth_pushed, false);
+  for (int i = 0; i < 4; ++i) PushBg(FlatBg(i, i * 20 * kMs));
+  for (int i = 0; i < 4; ++i) ASSERT_TRUE(Pull()) << i;
+  mouth.join();
+  ASSERT_EQ(mouth_pushed, 2);
+
+  // A flushing seek on both inputs, then a new start: backgrounds 4 and 5 under 5 mouth frames.
+  const guint32 seqnum = gst_util_seqnum_next();
+  for (GstHarness* h : {bg_.get(), mouth_.get()}) {
+    GstEvent* e = gst_event_new_flush_start();
+    gst_event_set_seqnum(e, seqnum);
+    ASSERT_TRUE(gst_harness_push_event(h, e));
+  }
+  for (GstHarness* h : {bg_.get(), mouth_.get()}) {
+    GstEvent* e = gst_event_new_flush_stop(TRUE);
+    gst_event_set_seqnum(e, seqnum);
+    ASSERT_TRUE(gst_harness_push_event(h, e));
+    GstSegment segment;
+    gst_segment_init(&segment, GST_FORMAT_TIME);
+    ASSERT_TRUE(gst_harness_push_event(h, gst_event_new_segment(&segment)));
+  }
+  int bg_pushed = 0;
+  mouth = Feed(
+      mouth_.get(), 5, [](int i) { return Mouth(i * 40 * kMs); }, &mouth_pushed);
+  std::thread bg = Feed(
+      bg_.get(), 2, [](int i) { return FlatBg(4 + i, i * 20 * kMs); }, &bg_pushed);
+  TailRun r;
+  r.eos = PullUntilEos(&r.out);
+  mouth.join();
+  bg.join();
+  ExpectSequence(r, {4, 5, 4, 5, 4, 5, 4, 5, 4, 5});
+}
+
+TEST_F(PoissonBlendTailTest, AnEmptyMouthStreamGivesNoFrames) {
+  Start({{"end-with", "mouth"}});
+  ASSERT_TRUE(gst_harness_push_event(mouth_.get(), gst_event_new_eos()));
+  PushBg(FlatBg(0, 0));
+  std::vector<GstPtr<GstBuffer>> out;
+  EXPECT_TRUE(PullUntilEos(&out));
+  EXPECT_EQ(out.size(), 0u);
+}
+
+TEST_F(PoissonBlendTailTest, ABackgroundWithoutFramesIsAnError) {
+  Start({{"end-with", "mouth"}});
+  int mouth_pushed = 0;
+  std::thread mouth = Feed(
+      mouth_.get(), 2, [](int i) { return Mouth(i * 40 * kMs); }, &mouth_pushed);
+  ASSERT_TRUE(gst_harness_push_event(bg_.get(), gst_event_new_eos()));
+  GstPtr<GstMessage> msg(gst_bus_timed_pop_filtered(bus(), 30 * GST_SECOND, GST_MESSAGE_ERROR));
+  mouth.join();
+  ASSERT_TRUE(msg);
+  GError* error = nullptr;
+  gst_message_parse_error(msg.get(), &error, nullptr);
+  const std::string text = error ? error->message : "";
+  g_clear_error(&error);
+  EXPECT_NE(text.find("background ended before its first frame"), std::string::npos) << text;
+  EXPECT_EQ(text.find('\n'), std::string::npos) << text;
 }
 
 }  // namespace
