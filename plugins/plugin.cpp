@@ -21,6 +21,7 @@
 #include <gst/gst.h>
 
 #include "gstchmmconvert.h"
+#include "gstchmmtalkinghead.h"
 #include "gstmfccextract.h"
 #include "gstmouthtrack.h"
 #include "gstpcamouth.h"
@@ -43,6 +44,7 @@ static gboolean plugin_init(GstPlugin* plugin) {
   ret |= GST_ELEMENT_REGISTER(mouthtrack, plugin);
   ret |= GST_ELEMENT_REGISTER(pcamouth, plugin);
   ret |= GST_ELEMENT_REGISTER(poissonblend, plugin);
+  ret |= GST_ELEMENT_REGISTER(chmmtalkinghead, plugin);
 
   return ret;
 }

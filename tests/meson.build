@@ -73,6 +73,24 @@ exe = executable('test-poissonblend', files('test_poissonblend.cc'),
   dependencies : [gst_test_dep, gstvideo_dep])
 test('poissonblend', exe, env : gst_env, protocol : 'gtest', timeout : 120, depends : [chmm_plugin])
 
+# chmmtalkinghead, the player bin, on GRID sentences with a small bundle trained in the suite's
+# set-up. Its pipelines decode files and use the bin's system elements (audioconvert, queue,
+# videoconvert), so besides the build's plugin it needs the system's: its own env and registry,
+# the build dir first. The test checks that the chmm plugin still comes from the build.
+talkinghead_env = environment()
+talkinghead_env.set('CHMM_SOURCE_DIR', meson.project_source_root())
+talkinghead_env.set('CHMM_DEFAULT_GRID_DIR', default_grid_dir)
+talkinghead_env.set('GST_PLUGIN_SYSTEM_PATH_1_0', '')
+talkinghead_env.set('GST_PLUGIN_PATH_1_0',
+  plugin_build_dir + ':' + gst_dep.get_variable(pkgconfig : 'pluginsdir'))
+talkinghead_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-talkinghead.bin')
+exe = executable('test-chmmtalkinghead', files('test_chmmtalkinghead.cc'),
+  dependencies : [gst_test_dep, gstvideo_dep, test_util_dep],
+  cpp_args : ['-DCHMM_PLUGIN_BUILD_DIR="' + plugin_build_dir + '"',
+              '-DCHMM_TRAIN_EXE="' + chmm_train.full_path() + '"'])
+test('chmmtalkinghead', exe, env : talkinghead_env, protocol : 'gtest', timeout : 600,
+  depends : [chmm_plugin, chmm_train])
+
 # chmm-features against the independent numpy implementation of the HTK definitions, on GRID's test
 # split (the issue's acceptance figures: correlation > 0.995, MAE < 5 % of std, frames within 2).
 python3_prog = find_program('/usr/bin/python3', 'python3')
@@ -132,3 +150,4 @@ exe = executable('test-chmm-eval', files('test_chmm_eval.cc'),
               '-DCHMM_FEATURES_EXE="' + chmm_features.full_path() + '"'])
 test('chmm_eval', exe, env : base_env, protocol : 'gtest', timeout : 600,
   depends : [chmm_train, chmm_eval, chmm_convert, chmm_features])
+
