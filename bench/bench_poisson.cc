@@ -24,13 +24,16 @@
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 #include <opencv2/photo.hpp>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <cstring>
 #include <map>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -306,6 +309,259 @@ void BM_SeamlessClone(benchmark::State& state) {
 }
 BENCHMARK(BM_SeamlessClone)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 
+// A moving jaw patch, as poissonblend places pcamouth's 96 x 104 mouth-and-jaw patch (the mouth
+// crop at (16, 12, 64, 40)) with placement=auto: each frame the placement moves by a fraction of
+// a pixel, turns and scales slightly. Its two solve-in paths, written here as the element
+// (plugins/gstpoissonblend.cpp) runs them: `frame` warps the mouth and its mask into the frame and
+// builds a solver for each warped mask; `patch` warps the background into the patch, clones with
+// the one solver of the patch's own mask and warps the blend back. Two scenes, the argument: 288,
+// a 360 x 288 frame at 1.1 frame pixels per patch pixel (GRID), and 720, a 1280 x 720 frame at
+// 3.5 (a close-up 720p face). Before timing, the two paths' outputs are compared.
+namespace jaw {
+
+constexpr int kW = 96, kH = 104;          // the patch
+constexpr double kU0 = 47.5, kV0 = 31.5;  // the mouth crop's centre in it
+constexpr int kPoses = 64;
+
+struct Scene {
+  int fw = 0, fh = 0;
+  std::vector<uint8_t> frame;  // fw x fh RGB, packed
+  std::vector<uint8_t> patch;  // kW x kH RGB
+  std::vector<uint8_t> mask;   // kW x kH, 255 inside: pcamouth's kind (below the nose, the jaw)
+  std::vector<cv::Matx23d> poses;
+};
+
+Scene MakeScene(int fh) {
+  Scene s;
+  const bool hd = fh == 720;
+  s.fw = hd ? 1280 : 360, s.fh = fh;
+  const double k0 = hd ? 3.5 : 1.1, cx0 = s.fw / 2.0, cy0 = hd ? 380.0 : 170.0;
+  // The background: shading and ripples at the face's scale (k0 frame pixels a patch pixel).
+  s.frame.resize(static_cast<size_t>(s.fw) * s.fh * 3);
+  for (int y = 0; y < s.fh; ++y) {
+    for (int x = 0; x < s.fw; ++x) {
+      const double u = (x - cx0) / k0, v = (y - cy0) / k0;
+      const double shade = 0.75 + 0.25 * std::cos(u / 130.0) * std::cos(v / 150.0);
+      const double ripple =
+          6.0 * std::sin(0.05 * u + 0.03 * v) + 3.0 * std::sin(0.21 * u - 0.17 * v);
+      uint8_t* p = &s.frame[(static_cast<size_t>(y) * s.fw + x) * 3];
+      p[0] = Byte(215.0 * shade + ripple);
+      p[1] = Byte(160.0 * shade + 0.8 * ripple);
+      p[2] = Byte(135.0 * shade + 0.6 * ripple);
+    }
+  }
+  // The patch: skin with a colour cast of its own, the lips and the opening on the mouth crop.
+  // The mask: from below the nose (v = 6) down to the chin (v = 98), 39 pixels either side of the
+  // centre, rounded below v = 50 as a jaw is.
+  s.patch.resize(static_cast<size_t>(kW) * kH * 3);
+  s.mask.assign(static_cast<size_t>(kW) * kH, 0);
+  for (int v = 0; v < kH; ++v) {
+    for (int u = 0; u < kW; ++u) {
+      const double du = (u - kU0) / 30.0, dv = (v - kV0) / 18.0, r = std::sqrt(du * du + dv * dv);
+      const double lips = std::exp(-std::pow((r - 0.55) / 0.18, 2.0));
+      const double opening = r < 0.35 ? 1.0 - r / 0.35 : 0.0;
+      const double chin = 8.0 * std::exp(-std::pow((v - 85.0) / 10.0, 2.0));
+      uint8_t* p = &s.patch[(static_cast<size_t>(v) * kW + u) * 3];
+      p[0] = Byte(200.0 - 20.0 * lips - 120.0 * opening + 0.2 * u - chin);
+      p[1] = Byte(140.0 - 55.0 * lips - 90.0 * opening - chin);
+      p[2] = Byte(120.0 - 40.0 * lips - 80.0 * opening - 0.2 * v - chin);
+      const double half =
+          v <= 50 ? 39.0 : 39.0 * std::sqrt(std::max(0.0, 1.0 - std::pow((v - 50.0) / 48.0, 2.0)));
+      if (v >= 6 && v <= 98 && std::abs(u - kU0) <= half)
+        s.mask[static_cast<size_t>(v) * kW + u] = 255;
+    }
+  }
+  // The placements: poissonblend's pose map (the crop's centre to the tracked centre, rotated and
+  // scaled), a fraction of a pixel apart from frame to frame.
+  for (int i = 0; i < kPoses; ++i) {
+    const double cx = cx0 + 1.5 * std::sin(0.37 * i), cy = cy0 + 1.1 * std::sin(0.23 * i + 1.0);
+    const double angle = 0.03 * std::sin(0.19 * i), k = k0 * (1.0 + 0.01 * std::sin(0.29 * i));
+    const double c = std::cos(angle) * k, sn = std::sin(angle) * k;
+    s.poses.emplace_back(c, -sn, cx - c * kU0 + sn * kV0, sn, c, cy - sn * kU0 - c * kV0);
+  }
+  return s;
+}
+
+const Scene& TheScene(int fh) {
+  static const Scene grid = MakeScene(288), hd = MakeScene(720);
+  return fh == 720 ? hd : grid;
+}
+
+// The frame box around the image of a w x h pixel rectangle under m, a pixel more on each side.
+cv::Rect Box(const cv::Matx23d& m, int w, int h) {
+  double x0 = 1e300, x1 = -1e300, y0 = 1e300, y1 = -1e300;
+  for (double u : {-0.5, w - 0.5}) {
+    for (double v : {-0.5, h - 0.5}) {
+      const double x = m(0, 0) * u + m(0, 1) * v + m(0, 2), y = m(1, 0) * u + m(1, 1) * v + m(1, 2);
+      x0 = std::min(x0, x), x1 = std::max(x1, x), y0 = std::min(y0, y), y1 = std::max(y1, y);
+    }
+  }
+  const int bx = static_cast<int>(std::floor(x0)) - 1, by = static_cast<int>(std::floor(y0)) - 1;
+  return {bx, by, static_cast<int>(std::ceil(x1)) + 2 - bx,
+          static_cast<int>(std::ceil(y1)) + 2 - by};
+}
+
+// The kept solver and its mask, as the element keeps them; builds counts the set-ups.
+struct Blender {
+  std::unique_ptr<chmm::PoissonSolver> solver;
+  std::vector<uint8_t> solver_mask;
+  int w = 0, h = 0;
+  int64_t builds = 0;
+  chmm::PoissonSolver& Solver(const std::vector<uint8_t>& mask, int mw, int mh) {
+    if (!solver || w != mw || h != mh || solver_mask != mask) {
+      solver = std::make_unique<chmm::PoissonSolver>(mask.data(), mw, mh, mw);
+      solver_mask = mask, w = mw, h = mh;
+      ++builds;
+    }
+    return *solver;
+  }
+};
+
+void InFrame(const Scene& s, const cv::Matx23d& m, Blender* b, cv::Mat* frame) {
+  const cv::Rect box = Box(m, kW, kH);
+  cv::Matx23d mp = m;
+  mp(0, 2) -= box.x, mp(1, 2) -= box.y;
+  const cv::Mat src(kH, kW, CV_8UC3, const_cast<uint8_t*>(s.patch.data()));
+  const cv::Mat mask(kH, kW, CV_8UC1, const_cast<uint8_t*>(s.mask.data()));
+  cv::Mat warped, warped_mask;
+  cv::warpAffine(src, warped, mp, box.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  cv::warpAffine(mask, warped_mask, mp, box.size(), cv::INTER_NEAREST, cv::BORDER_CONSTANT);
+  const std::vector<uint8_t> bytes(warped_mask.datastart, warped_mask.dataend);
+  b->Solver(bytes, box.width, box.height)
+      .Clone(frame->data, frame->cols, frame->rows, static_cast<int>(frame->step), warped.data,
+             static_cast<int>(warped.step), 3, box.x, box.y, frame->data,
+             static_cast<int>(frame->step));
+}
+
+// written (optional) gets the frame's pixels the blend was written to.
+void InPatch(const Scene& s, const cv::Matx23d& m, Blender* b, cv::Mat* frame,
+             cv::Mat* written = nullptr) {
+  const int cw = kW + 2, ch = kH + 2;
+  cv::Matx23d mc = m;  // canvas pixel (i, j) is patch pixel (i - 1, j - 1)
+  mc(0, 2) -= m(0, 0) + m(0, 1), mc(1, 2) -= m(1, 0) + m(1, 1);
+  const cv::Rect box = Box(mc, cw, ch);
+  cv::Matx23d mb = mc;
+  mb(0, 2) -= box.x, mb(1, 2) -= box.y;
+  cv::Mat canvas_mask = cv::Mat::zeros(ch, cw, CV_8UC1), box_mask;
+  cv::Mat(kH, kW, CV_8UC1, const_cast<uint8_t*>(s.mask.data()))
+      .copyTo(canvas_mask(cv::Rect(1, 1, kW, kH)));
+  cv::warpAffine(canvas_mask, box_mask, mb, box.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  chmm::PoissonSolver& solver = b->Solver(s.mask, kW, kH);
+  cv::Mat roi, canvas, back;
+  (*frame)(box).convertTo(roi, CV_32FC3);
+  cv::warpAffine(roi, canvas, mb, cv::Size(cw, ch), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                 cv::BORDER_REPLICATE);
+  std::vector<chmm::Plane> dst(3, chmm::Plane(cw, ch)), src(3, chmm::Plane(kW, kH));
+  for (int y = 0; y < ch; ++y) {
+    for (int x = 0; x < cw; ++x) {
+      for (int c = 0; c < 3; ++c) dst[c].at(x, y) = canvas.ptr<float>(y)[3 * x + c];
+    }
+  }
+  for (int y = 0; y < kH; ++y) {
+    for (int x = 0; x < kW; ++x) {
+      for (int c = 0; c < 3; ++c)
+        src[c].at(x, y) = s.patch[(static_cast<size_t>(y) * kW + x) * 3 + c];
+    }
+  }
+  const std::vector<chmm::Plane> blend = solver.Clone(dst, src, 1, 1);
+  for (int y = 0; y < ch; ++y) {
+    for (int x = 0; x < cw; ++x) {
+      for (int c = 0; c < 3; ++c) canvas.ptr<float>(y)[3 * x + c] = blend[c].at(x, y);
+    }
+  }
+  cv::warpAffine(canvas, back, mb, box.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  if (written) *written = cv::Mat::zeros(frame->size(), CV_8UC1);
+  for (int y = 0; y < box.height; ++y) {
+    for (int x = 0; x < box.width; ++x) {
+      if (box_mask.at<uint8_t>(y, x) < 128) continue;
+      uint8_t* out = frame->ptr<uint8_t>(box.y + y) + 3 * (box.x + x);
+      for (int c = 0; c < 3; ++c)
+        out[c] = cv::saturate_cast<uint8_t>(back.ptr<float>(y)[3 * x + c]);
+      if (written) written->at<uint8_t>(box.y + y, box.x + x) = 255;
+    }
+  }
+}
+
+// Both paths on the first 16 placements: inside the pixels both changed, the mean and largest
+// difference between them; outside the patch path's written pixels, its largest change.
+void PrintCheck(int fh) {
+  const Scene& s = TheScene(fh);
+  const cv::Mat bg(s.fh, s.fw, CV_8UC3, const_cast<uint8_t*>(s.frame.data()));
+  Blender in_frame, in_patch;
+  double sum = 0.0, max = 0.0, max_out = 0.0;
+  int64_t count = 0, changed_frame = 0, changed_patch = 0;
+  for (int i = 0; i < 16; ++i) {
+    cv::Mat a = bg.clone(), b = bg.clone(), written;
+    InFrame(s, s.poses[i], &in_frame, &a);
+    InPatch(s, s.poses[i], &in_patch, &b, &written);
+    for (int y = 0; y < s.fh; ++y) {
+      for (int x = 0; x < s.fw; ++x) {
+        const uint8_t *pa = a.ptr<uint8_t>(y) + 3 * x, *pb = b.ptr<uint8_t>(y) + 3 * x,
+                      *p0 = bg.ptr<uint8_t>(y) + 3 * x;
+        const bool ca = std::memcmp(pa, p0, 3) != 0, cb = std::memcmp(pb, p0, 3) != 0;
+        changed_frame += ca, changed_patch += cb;
+        for (int c = 0; c < 3; ++c) {
+          const double d = std::abs(static_cast<double>(pa[c]) - pb[c]);
+          if (ca && cb) sum += d, max = std::max(max, d), ++count;
+          if (written.at<uint8_t>(y, x) == 0)
+            max_out = std::max(max_out, std::abs(static_cast<double>(pb[c]) - p0[c]));
+        }
+      }
+    }
+  }
+  std::printf(
+      "Jaw patch %dx%d into %dx%d at %.1f frame pixels a patch pixel, 16 moving placements: "
+      "solvers "
+      "built in the frame %lld, in the patch %lld; changed pixels a frame %lld (frame) %lld "
+      "(patch); "
+      "patch - frame inside both: mean |diff| %.3f, max %.0f grey levels; patch path's largest "
+      "change "
+      "outside its written pixels %.0f\n\n",
+      kW, kH, s.fw, s.fh, fh == 720 ? 3.5 : 1.1, static_cast<long long>(in_frame.builds),
+      static_cast<long long>(in_patch.builds), static_cast<long long>(changed_frame / 16),
+      static_cast<long long>(changed_patch / 16), count ? sum / count : 0.0, max, max_out);
+}
+
+// One frame of video: the background restored under the placement's box (the same copy for both
+// paths), then the blend at the next placement.
+template <void (*Path)(const Scene&, const cv::Matx23d&, Blender*, cv::Mat*, cv::Mat*)>
+void Run(benchmark::State& state) {
+  const Scene& s = TheScene(static_cast<int>(state.range(0)));
+  const cv::Mat bg(s.fh, s.fw, CV_8UC3, const_cast<uint8_t*>(s.frame.data()));
+  cv::Mat frame = bg.clone();
+  Blender b;
+  int i = 0;
+  for (auto _ : state) {
+    const cv::Matx23d& m = s.poses[i++ % kPoses];
+    const cv::Rect box = Box(m, kW + 2, kH + 2) & cv::Rect(0, 0, s.fw, s.fh);
+    bg(box).copyTo(frame(box));
+    Path(s, m, &b, &frame, nullptr);
+    benchmark::DoNotOptimize(frame.data);
+    benchmark::ClobberMemory();
+  }
+  state.counters["solvers"] = static_cast<double>(b.builds);
+}
+// InFrame as Run takes it.
+void InFrameOf(const Scene& s, const cv::Matx23d& m, Blender* b, cv::Mat* f, cv::Mat*) {
+  InFrame(s, m, b, f);
+}
+
+}  // namespace jaw
+
+// poissonblend's solve-in=frame and solve-in=patch on a moving jaw patch, per frame.
+void BM_JawPatchSolveInFrame(benchmark::State& state) { jaw::Run<jaw::InFrameOf>(state); }
+void BM_JawPatchSolveInPatch(benchmark::State& state) { jaw::Run<jaw::InPatch>(state); }
+BENCHMARK(BM_JawPatchSolveInFrame)
+    ->ArgName("frame_h")
+    ->Arg(288)
+    ->Arg(720)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_JawPatchSolveInPatch)
+    ->ArgName("frame_h")
+    ->Arg(288)
+    ->Arg(720)
+    ->Unit(benchmark::kMillisecond);
+
 // The console output, then per benchmark and mask the median wall time per call over the
 // repetitions, and cv::seamlessClone's median on the same mask over it.
 class RatioReporter : public benchmark::ConsoleReporter {
@@ -359,6 +615,8 @@ int main(int argc, char** argv) {
   if (benchmark::ReportUnrecognizedArguments(nargs, args.data())) return 1;
   PrintCheck(0);
   PrintCheck(1);
+  jaw::PrintCheck(288);
+  jaw::PrintCheck(720);
   RatioReporter reporter;
   benchmark::RunSpecifiedBenchmarks(&reporter);
   benchmark::Shutdown();

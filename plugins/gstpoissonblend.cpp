@@ -28,7 +28,10 @@
  * face video (the `background` pad) by Poisson image editing (chmm::PoissonSolver, exact
  * seamless cloning). An RGB mouth is cloned inside an ellipse inscribed in the mouth frame and
  * shrunk by #GstPoissonBlend:margin pixels so that the seam lies on skin; an RGBA one inside its
- * alpha channel (alpha >= 128), margin unused.
+ * alpha channel (alpha >= 128), margin unused. By default (#GstPoissonBlend:solve-in `patch`) the
+ * equation is solved in the mouth frame's own pixels, the background warped into them and the blend
+ * warped back, so that one solver serves a moving face; `frame` solves on the frame's pixels,
+ * exact, with a solver for each warped mask.
  *
  * The output has the background's caps and timestamps: one output frame a background frame,
  * blended with the mouth frame whose running time is the latest not after the background's
@@ -69,6 +72,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <exception>
@@ -86,6 +90,11 @@ typedef enum {
 } GstPoissonBlendPlacement;
 
 typedef enum {
+  GST_POISSON_BLEND_SOLVE_IN_PATCH,
+  GST_POISSON_BLEND_SOLVE_IN_FRAME,
+} GstPoissonBlendSolveIn;
+
+typedef enum {
   GST_POISSON_BLEND_END_WITH_BACKGROUND,
   GST_POISSON_BLEND_END_WITH_MOUTH,
 } GstPoissonBlendEndWith;
@@ -101,6 +110,7 @@ typedef enum {
 #define DEFAULT_Y 0
 #define DEFAULT_SCALE 1.0
 #define DEFAULT_MARGIN 2
+#define DEFAULT_SOLVE_IN GST_POISSON_BLEND_SOLVE_IN_PATCH
 #define DEFAULT_END_WITH GST_POISSON_BLEND_END_WITH_BACKGROUND
 #define DEFAULT_BACKGROUND_LOOP GST_POISSON_BLEND_LOOP_NONE
 #define DEFAULT_LOOP_MAX_BYTES (G_GUINT64_CONSTANT(256) << 20)
@@ -115,6 +125,8 @@ enum {
   PROP_END_WITH,
   PROP_BACKGROUND_LOOP,
   PROP_LOOP_MAX_BYTES,
+  PROP_SOLVE_IN,
+  PROP_SOLVER_BUILDS,
 };
 
 #define GST_TYPE_POISSON_BLEND_PLACEMENT (gst_poisson_blend_placement_get_type())
@@ -128,6 +140,24 @@ static GType gst_poisson_blend_placement_get_type(void) {
   };
   if (g_once_init_enter(&type)) {
     GType t = g_enum_register_static("GstPoissonBlendPlacement", values);
+    g_once_init_leave(&type, t);
+  }
+  return type;
+}
+
+#define GST_TYPE_POISSON_BLEND_SOLVE_IN (gst_poisson_blend_solve_in_get_type())
+static GType gst_poisson_blend_solve_in_get_type(void) {
+  static GType type = 0;
+  static const GEnumValue values[] = {
+      {GST_POISSON_BLEND_SOLVE_IN_PATCH,
+       "In the mouth frame's pixels: one solver for a mask, the blend warped into the frame",
+       "patch"},
+      {GST_POISSON_BLEND_SOLVE_IN_FRAME,
+       "In the frame's pixels: exact, one solver for each warped mask", "frame"},
+      {0, nullptr, nullptr},
+  };
+  if (g_once_init_enter(&type)) {
+    GType t = g_enum_register_static("GstPoissonBlendSolveIn", values);
     g_once_init_leave(&type, t);
   }
   return type;
@@ -187,6 +217,7 @@ struct GstPoissonBlendSettings {
   int y = DEFAULT_Y;
   double scale = DEFAULT_SCALE;
   int margin = DEFAULT_MARGIN;
+  GstPoissonBlendSolveIn solve_in = DEFAULT_SOLVE_IN;
   GstPoissonBlendEndWith end_with = DEFAULT_END_WITH;
   GstPoissonBlendLoop background_loop = DEFAULT_BACKGROUND_LOOP;
   guint64 loop_max_bytes = DEFAULT_LOOP_MAX_BYTES;
@@ -210,12 +241,19 @@ struct GstPoissonBlendState {
   bool have_mouth_info = false;
   GstBuffer* mouth = nullptr;  // the held mouth frame
   std::optional<GstPoissonBlendPlace> last_place;
-  // The solver of the last mask, and that mask (patch-sized bytes).
+  // The solver of the last mask, and that mask (bytes of the solver's size). Solving in the
+  // frame the mask is the one warped into the frame box; in the patch, the mouth frame's own.
   std::unique_ptr<chmm::PoissonSolver> solver;
   std::vector<uint8_t> solver_mask;
   int solver_w = 0, solver_h = 0;
+  // Solvers built since READY->PAUSED (read by the solver-builds property, from any thread).
+  std::atomic<guint64> solver_builds{0};
   std::vector<uint8_t> patch, mask, crop_mask;
   cv::Mat mouth_rgb;  // an RGBA mouth's colour channels
+  // Solving in the patch: the mask with a pixel of border, the background under the patch, the
+  // warped-back blend and where it is written (float and bytes, reused from frame to frame).
+  cv::Mat canvas_mask, bg_roi, canvas, box, box_mask;
+  std::vector<chmm::Plane> dst_planes, src_planes;
 
   // How the output ends: end-with, background-loop and loop-max-bytes as they were at
   // READY->PAUSED (the frames kept depend on them from the first one on).
@@ -350,6 +388,34 @@ static void gst_poisson_blend_class_init(GstPoissonBlendClass* klass) {
                        "Mouth pixels between the crop's edge and the blending ellipse (RGB mouth)",
                        0, 1000, DEFAULT_MARGIN, flags));
   /**
+   * GstPoissonBlend:solve-in:
+   *
+   * Where the Poisson equation is solved. `patch`: in the mouth frame's pixels, the background
+   * under it warped there (bilinear), the blend warped back (bilinear) and written where the
+   * warped mask is at least one half; one solver serves every placement, but the seam's
+   * background values are resampled twice. `frame`: the mouth and its mask warped into the frame
+   * and solved there, exact, but a moving placement changes the warped mask and builds a solver
+   * for nearly every frame (set-up grows as the cube of the boundary's length). Outside the mask
+   * the background stays bit for bit either way.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_SOLVE_IN,
+      g_param_spec_enum("solve-in", "Solve in",
+                        "Solve in the mouth frame's pixels (one solver) or the frame's (exact)",
+                        GST_TYPE_POISSON_BLEND_SOLVE_IN, DEFAULT_SOLVE_IN, flags));
+  /**
+   * GstPoissonBlend:solver-builds:
+   *
+   * How many Poisson solvers (capacitance matrix set-ups) the element has built since it last
+   * went READY->PAUSED: one for each distinct mask.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_SOLVER_BUILDS,
+      g_param_spec_uint64("solver-builds", "Solver builds",
+                          "Poisson solvers built since READY->PAUSED (one a distinct mask)", 0,
+                          G_MAXUINT64, 0,
+                          static_cast<GParamFlags>(G_PARAM_READABLE | G_PARAM_STATIC_STRINGS)));
+  /**
    * GstPoissonBlend:end-with:
    *
    * Which input's end ends the output: `background` (the mouth's last frame is held until the
@@ -406,6 +472,7 @@ static void gst_poisson_blend_class_init(GstPoissonBlendClass* klass) {
   agg_class->flush = GST_DEBUG_FUNCPTR(gst_poisson_blend_flush);
 
   gst_type_mark_as_plugin_api(GST_TYPE_POISSON_BLEND_PLACEMENT, static_cast<GstPluginAPIFlags>(0));
+  gst_type_mark_as_plugin_api(GST_TYPE_POISSON_BLEND_SOLVE_IN, static_cast<GstPluginAPIFlags>(0));
   gst_type_mark_as_plugin_api(GST_TYPE_POISSON_BLEND_END_WITH, static_cast<GstPluginAPIFlags>(0));
   gst_type_mark_as_plugin_api(GST_TYPE_POISSON_BLEND_LOOP, static_cast<GstPluginAPIFlags>(0));
 }
@@ -465,6 +532,9 @@ static void gst_poisson_blend_set_property(GObject* object, guint prop_id, const
     case PROP_MARGIN:
       p.margin = g_value_get_int(value);
       break;
+    case PROP_SOLVE_IN:
+      p.solve_in = static_cast<GstPoissonBlendSolveIn>(g_value_get_enum(value));
+      break;
     case PROP_END_WITH:
       p.end_with = static_cast<GstPoissonBlendEndWith>(g_value_get_enum(value));
       break;
@@ -503,6 +573,12 @@ static void gst_poisson_blend_get_property(GObject* object, guint prop_id, GValu
     case PROP_MARGIN:
       g_value_set_int(value, p.margin);
       break;
+    case PROP_SOLVE_IN:
+      g_value_set_enum(value, p.solve_in);
+      break;
+    case PROP_SOLVER_BUILDS:
+      g_value_set_uint64(value, self->state->solver_builds.load());
+      break;
     case PROP_END_WITH:
       g_value_set_enum(value, p.end_with);
       break;
@@ -531,6 +607,7 @@ static gboolean gst_poisson_blend_start(GstAggregator* agg) {
   GstPoissonBlendState* st = self->state;
   GST_OBJECT_LOCK(self);
   st->Reset();
+  st->solver_builds = 0;
   st->end_with = st->props.end_with;
   st->background_loop = st->props.background_loop;
   st->loop_max_bytes = st->props.loop_max_bytes;
@@ -685,42 +762,15 @@ static cv::Matx23d gst_poisson_blend_pose_map(const chmm::MouthObservation& obs,
                      s, c, obs.centre.y - s * u0 - c * v0);
 }
 
-// Blends the held mouth into `frame` (writable, mapped) at `place`. Returns false (frame
-// untouched) when the warped mask does not lie inside the frame.
-static bool gst_poisson_blend_blend(GstPoissonBlend* self, GstVideoFrame* frame,
-                                    GstVideoFrame* mouth, const cv::Matx23d& m, int margin) {
-  GstPoissonBlendState* st = self->state;
+// The mouth frame's mask into st->crop_mask (mouth-frame pixels: an RGBA mouth's alpha, else the
+// ellipse inscribed in the frame, `margin` pixels in from its edge) and its colour, returned.
+static cv::Mat gst_poisson_blend_mouth_and_mask(GstPoissonBlendState* st, GstVideoFrame* mouth,
+                                                int margin) {
   const int mw = GST_VIDEO_FRAME_WIDTH(mouth), mh = GST_VIDEO_FRAME_HEIGHT(mouth);
-  const int fw = GST_VIDEO_FRAME_WIDTH(frame), fh = GST_VIDEO_FRAME_HEIGHT(frame);
-  const bool rgba = GST_VIDEO_FRAME_FORMAT(mouth) == GST_VIDEO_FORMAT_RGBA;
-
-  // The patch: the frame-pixel box around the warped mouth frame, one pixel more on each side.
-  double xmin = 1e300, xmax = -1e300, ymin = 1e300, ymax = -1e300;
-  for (double u : {-0.5, mw - 0.5}) {
-    for (double v : {-0.5, mh - 0.5}) {
-      const double x = m(0, 0) * u + m(0, 1) * v + m(0, 2);
-      const double y = m(1, 0) * u + m(1, 1) * v + m(1, 2);
-      xmin = std::min(xmin, x), xmax = std::max(xmax, x);
-      ymin = std::min(ymin, y), ymax = std::max(ymax, y);
-    }
-  }
-  if (!(xmax - xmin < 4.0 * fw + 16) || !(ymax - ymin < 4.0 * fh + 16)) return false;
-  const int px = static_cast<int>(std::floor(xmin)) - 1,
-            py = static_cast<int>(std::floor(ymin)) - 1;
-  const int pw = static_cast<int>(std::ceil(xmax)) + 1 - px + 1;
-  const int ph = static_cast<int>(std::ceil(ymax)) + 1 - py + 1;
-  if (pw < 3 || ph < 3) return false;
-  cv::Matx23d mp = m;
-  mp(0, 2) -= px;
-  mp(1, 2) -= py;
-
-  // The mask in mouth-frame pixels: an RGBA mouth's alpha, else the ellipse inscribed in the
-  // frame, `margin` pixels in from its edge.
   st->crop_mask.assign(static_cast<size_t>(mw) * mh, 0);
   const uint8_t* mouth_data = static_cast<const uint8_t*>(GST_VIDEO_FRAME_PLANE_DATA(mouth, 0));
   const int mouth_stride = GST_VIDEO_FRAME_PLANE_STRIDE(mouth, 0);
-  cv::Mat src;
-  if (rgba) {
+  if (GST_VIDEO_FRAME_FORMAT(mouth) == GST_VIDEO_FORMAT_RGBA) {
     for (int v = 0; v < mh; ++v) {
       const uint8_t* row = mouth_data + static_cast<size_t>(v) * mouth_stride;
       for (int u = 0; u < mw; ++u) {
@@ -730,20 +780,75 @@ static bool gst_poisson_blend_blend(GstPoissonBlend* self, GstVideoFrame* frame,
     const cv::Mat src4(mh, mw, CV_8UC4, const_cast<uint8_t*>(mouth_data),
                        static_cast<size_t>(mouth_stride));
     cv::cvtColor(src4, st->mouth_rgb, cv::COLOR_RGBA2RGB);
-    src = st->mouth_rgb;
-  } else {
-    const double a = mw / 2.0 - margin, b = mh / 2.0 - margin;
-    if (a > 0.0 && b > 0.0) {
-      for (int v = 0; v < mh; ++v) {
-        for (int u = 0; u < mw; ++u) {
-          const double dx = (u + 0.5 - mw / 2.0) / a, dy = (v + 0.5 - mh / 2.0) / b;
-          if (dx * dx + dy * dy <= 1.0) st->crop_mask[static_cast<size_t>(v) * mw + u] = 255;
-        }
+    return st->mouth_rgb;
+  }
+  const double a = mw / 2.0 - margin, b = mh / 2.0 - margin;
+  if (a > 0.0 && b > 0.0) {
+    for (int v = 0; v < mh; ++v) {
+      for (int u = 0; u < mw; ++u) {
+        const double dx = (u + 0.5 - mw / 2.0) / a, dy = (v + 0.5 - mh / 2.0) / b;
+        if (dx * dx + dy * dy <= 1.0) st->crop_mask[static_cast<size_t>(v) * mw + u] = 255;
       }
     }
-    src = cv::Mat(mh, mw, CV_8UC3, const_cast<uint8_t*>(mouth_data),
-                  static_cast<size_t>(mouth_stride));
   }
+  return cv::Mat(mh, mw, CV_8UC3, const_cast<uint8_t*>(mouth_data),
+                 static_cast<size_t>(mouth_stride));
+}
+
+// The solver for `mask` (w x h bytes): the kept one if it was built for the same mask.
+static chmm::PoissonSolver& gst_poisson_blend_solver(GstPoissonBlend* self,
+                                                     const std::vector<uint8_t>& mask, int w,
+                                                     int h) {
+  GstPoissonBlendState* st = self->state;
+  if (!st->solver || st->solver_w != w || st->solver_h != h || st->solver_mask != mask) {
+    const auto t0 = std::chrono::steady_clock::now();
+    st->solver = std::make_unique<chmm::PoissonSolver>(mask.data(), w, h, w);
+    st->solver_mask = mask;
+    st->solver_w = w;
+    st->solver_h = h;
+    ++st->solver_builds;
+    GST_LOG_OBJECT(
+        self, "solver for a %dx%d mask, %d boundary pixels: %.2f ms", w, h,
+        st->solver->BoundaryCount(),
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  return *st->solver;
+}
+
+// The box of frame pixels around the image of the w x h rectangle of pixels under `m` (pixel
+// centres at integers), one pixel more on each side; false when it is empty or absurdly large.
+static bool gst_poisson_blend_box(const cv::Matx23d& m, int w, int h, int fw, int fh,
+                                  cv::Rect* box) {
+  double xmin = 1e300, xmax = -1e300, ymin = 1e300, ymax = -1e300;
+  for (double u : {-0.5, w - 0.5}) {
+    for (double v : {-0.5, h - 0.5}) {
+      const double x = m(0, 0) * u + m(0, 1) * v + m(0, 2);
+      const double y = m(1, 0) * u + m(1, 1) * v + m(1, 2);
+      xmin = std::min(xmin, x), xmax = std::max(xmax, x);
+      ymin = std::min(ymin, y), ymax = std::max(ymax, y);
+    }
+  }
+  if (!(xmax - xmin < 4.0 * fw + 16) || !(ymax - ymin < 4.0 * fh + 16)) return false;
+  box->x = static_cast<int>(std::floor(xmin)) - 1;
+  box->y = static_cast<int>(std::floor(ymin)) - 1;
+  box->width = static_cast<int>(std::ceil(xmax)) + 1 - box->x + 1;
+  box->height = static_cast<int>(std::ceil(ymax)) + 1 - box->y + 1;
+  return box->width >= 3 && box->height >= 3;
+}
+
+// solve-in=frame: the mouth and its mask warped into a box of the frame and cloned there, exact
+// (Eq. 7 on the frame's pixels), one solver for each distinct warped mask.
+static bool gst_poisson_blend_blend_in_frame(GstPoissonBlend* self, GstVideoFrame* frame,
+                                             const cv::Mat& src, const cv::Matx23d& m) {
+  GstPoissonBlendState* st = self->state;
+  const int mw = src.cols, mh = src.rows;
+  const int fw = GST_VIDEO_FRAME_WIDTH(frame), fh = GST_VIDEO_FRAME_HEIGHT(frame);
+  cv::Rect box;
+  if (!gst_poisson_blend_box(m, mw, mh, fw, fh, &box)) return false;
+  const int px = box.x, py = box.y, pw = box.width, ph = box.height;
+  cv::Matx23d mp = m;
+  mp(0, 2) -= px;
+  mp(1, 2) -= py;
   st->patch.assign(static_cast<size_t>(pw) * ph * 3, 0);
   st->mask.assign(static_cast<size_t>(pw) * ph, 0);
   cv::Mat patch(ph, pw, CV_8UC3, st->patch.data());
@@ -752,29 +857,138 @@ static bool gst_poisson_blend_blend(GstPoissonBlend* self, GstVideoFrame* frame,
   cv::Mat mask(ph, pw, CV_8UC1, st->mask.data());
   cv::warpAffine(crop_mask, mask, mp, mask.size(), cv::INTER_NEAREST, cv::BORDER_CONSTANT);
 
-  // One solver a distinct mask: a fixed placement keeps one; auto rebuilds when the warp (or an
-  // RGBA mouth's alpha) changes.
-  if (!st->solver || st->solver_w != pw || st->solver_h != ph || st->solver_mask != st->mask) {
-    const auto t0 = std::chrono::steady_clock::now();
-    st->solver = std::make_unique<chmm::PoissonSolver>(st->mask.data(), pw, ph, pw);
-    st->solver_mask = st->mask;
-    st->solver_w = pw;
-    st->solver_h = ph;
-    GST_LOG_OBJECT(
-        self, "solver for a %dx%d mask, %d boundary pixels: %.2f ms", pw, ph,
-        st->solver->BoundaryCount(),
-        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
-  }
-  if (st->solver->InsideCount() == 0) return true;
-  if (!st->solver->Fits(fw, fh, px, py)) {
+  chmm::PoissonSolver& solver = gst_poisson_blend_solver(self, st->mask, pw, ph);
+  if (solver.InsideCount() == 0) return true;
+  if (!solver.Fits(fw, fh, px, py)) {
     GST_DEBUG_OBJECT(self, "mouth at (%d, %d) %dx%d does not fit in %dx%d: frame passed", px, py,
                      pw, ph, fw, fh);
     return false;
   }
   uint8_t* data = static_cast<uint8_t*>(GST_VIDEO_FRAME_PLANE_DATA(frame, 0));
   const int stride = GST_VIDEO_FRAME_PLANE_STRIDE(frame, 0);
-  st->solver->Clone(data, fw, fh, stride, st->patch.data(), pw * 3, 3, px, py, data, stride);
+  solver.Clone(data, fw, fh, stride, patch.data, pw * 3, 3, px, py, data, stride);
   return true;
+}
+
+// solve-in=patch: the background under the mouth frame warped into its pixels, the mouth cloned
+// into that with the mouth frame's own mask (one solver for as long as the mask stays), the blend
+// warped back and written where the warped mask is at least one half. Floats between the warps,
+// so that the result is rounded once.
+static bool gst_poisson_blend_blend_in_patch(GstPoissonBlend* self, GstVideoFrame* frame,
+                                             const cv::Mat& src, const cv::Matx23d& m) {
+  GstPoissonBlendState* st = self->state;
+  const int mw = src.cols, mh = src.rows;
+  const int fw = GST_VIDEO_FRAME_WIDTH(frame), fh = GST_VIDEO_FRAME_HEIGHT(frame);
+  // The canvas: the mouth frame with one pixel more on each side, so that a mask reaching the
+  // mouth frame's edge lies strictly inside it (the solver's boundary pixels are canvas pixels).
+  // Canvas pixel (i, j) is mouth-frame pixel (i - 1, j - 1).
+  const int cw = mw + 2, ch = mh + 2;
+  cv::Matx23d mc = m;
+  mc(0, 2) -= m(0, 0) + m(0, 1);
+  mc(1, 2) -= m(1, 0) + m(1, 1);
+  cv::Rect box;
+  if (!gst_poisson_blend_box(mc, cw, ch, fw, fh, &box)) return false;
+  cv::Matx23d mb = mc;  // canvas -> box pixels
+  mb(0, 2) -= box.x;
+  mb(1, 2) -= box.y;
+
+  // Where the blend goes: the mask warped into the box (bilinear), at least one half.
+  st->canvas_mask.create(ch, cw, CV_8UC1);
+  st->canvas_mask.setTo(0);
+  cv::Mat(mh, mw, CV_8UC1, st->crop_mask.data()).copyTo(st->canvas_mask(cv::Rect(1, 1, mw, mh)));
+  cv::warpAffine(st->canvas_mask, st->box_mask, mb, box.size(), cv::INTER_LINEAR,
+                 cv::BORDER_CONSTANT);
+  int x0 = box.width, y0 = box.height, x1 = -1, y1 = -1;
+  for (int y = 0; y < box.height; ++y) {
+    const uint8_t* row = st->box_mask.ptr<uint8_t>(y);
+    for (int x = 0; x < box.width; ++x) {
+      if (row[x] < 128) continue;
+      x0 = std::min(x0, x), x1 = std::max(x1, x);
+      y0 = std::min(y0, y), y1 = std::max(y1, y);
+    }
+  }
+  if (x1 < 0) return true;  // nothing to write
+  // As in the frame, the written pixels lie strictly inside it: a face at the edge passes.
+  if (box.x + x0 < 1 || box.y + y0 < 1 || box.x + x1 > fw - 2 || box.y + y1 > fh - 2) {
+    GST_DEBUG_OBJECT(self, "mouth in (%d, %d) .. (%d, %d) does not fit in %dx%d: frame passed",
+                     box.x + x0, box.y + y0, box.x + x1, box.y + y1, fw, fh);
+    return false;
+  }
+  chmm::PoissonSolver& solver = gst_poisson_blend_solver(self, st->crop_mask, mw, mh);
+  if (solver.InsideCount() == 0) return true;
+
+  // The background under the canvas, in floats: the box's pixels (clipped to the frame, the
+  // frame's edge replicated beyond), warped with the inverse of the placement.
+  uint8_t* data = static_cast<uint8_t*>(GST_VIDEO_FRAME_PLANE_DATA(frame, 0));
+  const size_t stride = GST_VIDEO_FRAME_PLANE_STRIDE(frame, 0);
+  const cv::Mat image(fh, fw, CV_8UC3, data, stride);
+  const cv::Rect roi = box & cv::Rect(0, 0, fw, fh);
+  image(roi).convertTo(st->bg_roi, CV_32FC3);
+  cv::Matx23d mr = mc;  // canvas -> roi pixels
+  mr(0, 2) -= roi.x;
+  mr(1, 2) -= roi.y;
+  cv::warpAffine(st->bg_roi, st->canvas, mr, cv::Size(cw, ch),
+                 cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_REPLICATE);
+
+  st->dst_planes.resize(3);
+  st->src_planes.resize(3);
+  for (int c = 0; c < 3; ++c) {
+    if (st->dst_planes[c].width != cw || st->dst_planes[c].height != ch) {
+      st->dst_planes[c] = chmm::Plane(cw, ch);
+    }
+    if (st->src_planes[c].width != mw || st->src_planes[c].height != mh) {
+      st->src_planes[c] = chmm::Plane(mw, mh);
+    }
+  }
+  for (int y = 0; y < ch; ++y) {
+    const float* row = st->canvas.ptr<float>(y);
+    for (int x = 0; x < cw; ++x) {
+      for (int c = 0; c < 3; ++c) st->dst_planes[c].at(x, y) = row[3 * x + c];
+    }
+  }
+  for (int y = 0; y < mh; ++y) {
+    const uint8_t* row = src.ptr<uint8_t>(y);
+    for (int x = 0; x < mw; ++x) {
+      for (int c = 0; c < 3; ++c) st->src_planes[c].at(x, y) = row[3 * x + c];
+    }
+  }
+  const std::vector<chmm::Plane> blend = solver.Clone(st->dst_planes, st->src_planes, 1, 1);
+  for (int y = 0; y < ch; ++y) {
+    float* row = st->canvas.ptr<float>(y);
+    for (int x = 0; x < cw; ++x) {
+      for (int c = 0; c < 3; ++c) row[3 * x + c] = blend[c].at(x, y);
+    }
+  }
+
+  // Back into the box, and into the frame where the mask goes.
+  cv::warpAffine(st->canvas, st->box, mb, box.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  for (int y = y0; y <= y1; ++y) {
+    const uint8_t* mrow = st->box_mask.ptr<uint8_t>(y);
+    const float* brow = st->box.ptr<float>(y);
+    uint8_t* out = data + static_cast<size_t>(box.y + y) * stride + 3 * static_cast<size_t>(box.x);
+    for (int x = x0; x <= x1; ++x) {
+      if (mrow[x] < 128) continue;
+      for (int c = 0; c < 3; ++c) out[3 * x + c] = cv::saturate_cast<uint8_t>(brow[3 * x + c]);
+    }
+  }
+  return true;
+}
+
+// Blends the held mouth into `frame` (writable, mapped) at `m` (mouth-frame pixel -> frame point),
+// solving where `solve_in` says. Returns false (frame untouched) when the warped mask does not lie
+// strictly inside the frame.
+static bool gst_poisson_blend_blend(GstPoissonBlend* self, GstVideoFrame* frame,
+                                    GstVideoFrame* mouth, const cv::Matx23d& m, int margin,
+                                    GstPoissonBlendSolveIn solve_in) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const cv::Mat src = gst_poisson_blend_mouth_and_mask(self->state, mouth, margin);
+  const bool in_patch = solve_in == GST_POISSON_BLEND_SOLVE_IN_PATCH;
+  const bool placed = in_patch ? gst_poisson_blend_blend_in_patch(self, frame, src, m)
+                               : gst_poisson_blend_blend_in_frame(self, frame, src, m);
+  GST_LOG_OBJECT(
+      self, "blend in the %s: %.3f ms", in_patch ? "patch" : "frame",
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  return placed;
 }
 
 static GstClockTime gst_poisson_blend_running_time(GstAggregatorPad* pad, GstBuffer* buffer) {
@@ -908,7 +1122,7 @@ static GstFlowReturn gst_poisson_blend_output(GstPoissonBlend* self, GstBuffer* 
     std::string what;
     bool placed = true;
     try {
-      placed = gst_poisson_blend_blend(self, &frame, &mouth, *m, s.margin);
+      placed = gst_poisson_blend_blend(self, &frame, &mouth, *m, s.margin, s.solve_in);
     } catch (const std::exception& e) {
       what = e.what();
     }

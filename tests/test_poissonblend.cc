@@ -9,6 +9,8 @@
 // extended (last frame, loop, ping-pong; the kept frames limited by loop-max-bytes, cleared by a
 // flush). Those runs push each input from a thread of its own: an aggregator pad holds one buffer,
 // so a push waits until the element takes the one before.
+// Last, solve-in: patch (one solver for a moving mouth, the background bit for bit outside the
+// written pixels) against frame (a solver a placement), close inside the mask on smooth content.
 #include <gst/check/gstharness.h>
 #include <gst/gst.h>
 #include <gst/video/gstvideometa.h>
@@ -221,6 +223,14 @@ TEST(PoissonBlendPlugin, HasItsPadsAndDefaults) {
   EXPECT_STREQ(ev->value_nick, "auto");
   EXPECT_EQ(Nick(el.get(), "end-with"), "background");
   EXPECT_EQ(Nick(el.get(), "background-loop"), "none");
+  EXPECT_EQ(Nick(el.get(), "solve-in"), "patch");
+  guint64 builds = 1;
+  g_object_get(el.get(), "solver-builds", &builds, nullptr);
+  EXPECT_EQ(builds, 0u);
+  GParamSpec* builds_spec =
+      g_object_class_find_property(G_OBJECT_GET_CLASS(el.get()), "solver-builds");
+  ASSERT_TRUE(builds_spec);
+  EXPECT_FALSE(builds_spec->flags & G_PARAM_WRITABLE);
   guint64 max_bytes = 0;
   g_object_get(el.get(), "loop-max-bytes", &max_bytes, nullptr);
   EXPECT_EQ(max_bytes, guint64{256} << 20);
@@ -558,6 +568,164 @@ TEST_F(PoissonBlendTest, AnRgbMouthWithTheMetaKeepsItsEllipseAroundTheWholeFrame
   // rectangle's centre, which goes to (180, 140).
   EXPECT_NEAR(c.cx, 184.0, 1.0);
   EXPECT_NEAR(c.cy, 136.5, 1.0);
+}
+
+// solve-in: a smooth 24 x 16 RGBA mouth (colour ramps and a soft dark blob, what a mouth-and-jaw
+// patch mostly is) whose alpha, the ellipse below, stays from frame to frame, placed on 12
+// background frames by a `mouth` meta that moves, turns and scales by fractions of a pixel.
+constexpr int kSmoothW = 24, kSmoothH = 16;
+bool InSmoothMask(double u, double v) {
+  const double du = (u + 0.5 - 12.0) / 10.0, dv = (v + 0.5 - 8.0) / 6.0;
+  return du * du + dv * dv <= 1.0;
+}
+GstBuffer* SmoothMouth(GstClockTime pts) {
+  GstVideoInfo info;
+  gst_video_info_set_format(&info, GST_VIDEO_FORMAT_RGBA, kSmoothW, kSmoothH);
+  GstBuffer* buf = gst_buffer_new_allocate(nullptr, GST_VIDEO_INFO_SIZE(&info), nullptr);
+  GstMapInfo map;
+  gst_buffer_map(buf, &map, GST_MAP_WRITE);
+  for (int v = 0; v < kSmoothH; ++v) {
+    uint8_t* row = map.data + static_cast<size_t>(v) * GST_VIDEO_INFO_PLANE_STRIDE(&info, 0);
+    for (int u = 0; u < kSmoothW; ++u) {
+      const double blob =
+          50.0 * std::exp(-((u - 12.0) * (u - 12.0) + (v - 8.0) * (v - 8.0)) / 18.0);
+      row[4 * u + 0] = static_cast<uint8_t>(150 + 3 * u - blob);
+      row[4 * u + 1] = static_cast<uint8_t>(90 + 2 * v - blob);
+      row[4 * u + 2] = static_cast<uint8_t>(70 + u + v - 0.5 * blob);
+      row[4 * u + 3] = InSmoothMask(u, v) ? 255 : 0;
+    }
+  }
+  gst_buffer_unmap(buf, &map);
+  GST_BUFFER_PTS(buf) = pts;
+  GST_BUFFER_DURATION(buf) = 40 * kMs;
+  return buf;
+}
+
+struct SmoothPose {
+  double cx, cy, angle, k;
+};
+SmoothPose SmoothPoseOf(int i) {
+  return {180.0 + 0.37 * i, 140.0 - 0.23 * i, 0.2 + 0.013 * i, 2.0 * (1.0 + 0.004 * i)};
+}
+constexpr int kSmoothFrames = 12;
+
+struct SolveRun {
+  std::vector<std::vector<uint8_t>> in, out;
+  guint64 builds = 0;
+};
+
+class PoissonBlendSolveInTest : public PoissonBlendTest {
+ protected:
+  SolveRun Run(const char* solve_in) {
+    mouth_.reset();
+    bg_.reset();
+    Start({{"solve-in", solve_in}},
+          "video/x-raw, format=RGBA, width=24, height=16, framerate=25/1");
+    SolveRun r;
+    PushMouth(SmoothMouth(0));
+    for (int i = 0; i < kSmoothFrames; ++i) {
+      const SmoothPose p = SmoothPoseOf(i);
+      GstBuffer* b = Bg(i * 20 * kMs);
+      r.in.push_back(Bytes(b));
+      // k = scale * 1.4 / 24 frame pixels a mouth pixel.
+      AddMouthMeta(b, p.cx, p.cy, p.angle, p.k * kSmoothW / 1.4);
+      PushBg(b);
+      if (i == 0) PushMouth(SmoothMouth(1000 * kMs));  // mouth 0 is held throughout
+      GstPtr<GstBuffer> out = Pull();
+      EXPECT_TRUE(out);
+      if (!out) return r;
+      r.out.push_back(Bytes(out.get()));
+    }
+    g_object_get(bg_->element, "solver-builds", &r.builds, nullptr);
+    return r;
+  }
+};
+
+// Mouth-frame coordinates of frame pixel (x, y) under pose p (the pose map's inverse; the whole
+// mouth frame is the crop).
+std::pair<double, double> SmoothBack(const SmoothPose& p, int x, int y) {
+  const double cs = std::cos(p.angle), sn = std::sin(p.angle), dx = x - p.cx, dy = y - p.cy;
+  return {(cs * dx + sn * dy) / p.k + (kSmoothW - 1) / 2.0,
+          (-sn * dx + cs * dy) / p.k + (kSmoothH - 1) / 2.0};
+}
+
+TEST_F(PoissonBlendSolveInTest, SolvingInThePatchBuildsOneSolverForAMovingMouth) {
+  const SolveRun patch = Run("patch");
+  const SolveRun frame = Run("frame");
+  ASSERT_EQ(patch.out.size(), static_cast<size_t>(kSmoothFrames));
+  ASSERT_EQ(frame.out.size(), static_cast<size_t>(kSmoothFrames));
+  EXPECT_EQ(patch.builds, 1u);
+  // In the frame the warped mask changes with the placement: a solver nearly every frame.
+  EXPECT_GE(frame.builds, static_cast<guint64>(kSmoothFrames / 2));
+}
+
+TEST_F(PoissonBlendSolveInTest, SolvingInThePatchChangesOnlyTheMaskAndNearlyAllOfIt) {
+  const SolveRun r = Run("patch");
+  ASSERT_EQ(r.out.size(), static_cast<size_t>(kSmoothFrames));
+  for (int i = 0; i < kSmoothFrames; ++i) {
+    const SmoothPose p = SmoothPoseOf(i);
+    const Changed c = Diff(r.in[i], r.out[i]);
+    ASSERT_GT(c.count, 0) << "frame " << i;
+    // A pixel is written where the bilinear-warped mask is at least one half, so within a mouth
+    // pixel of an inside one; everything else is the background, bit for bit.
+    for (auto [x, y] : c.pixels) {
+      const auto [u, v] = SmoothBack(p, x, y);
+      bool near = false;
+      for (int du = -1; du <= 1 && !near; ++du) {
+        for (int dv = -1; dv <= 1 && !near; ++dv) {
+          near = InSmoothMask(std::round(u) + du, std::round(v) + dv);
+        }
+      }
+      EXPECT_TRUE(near) << "frame " << i << " pixel " << x << "," << y;
+    }
+    // Every pixel whose centre maps well inside the mask (its 3 x 3 mouth pixels inside) changed.
+    int inside = 0, inside_changed = 0;
+    for (int y = 100; y < 180; ++y) {
+      for (int x = 140; x < 220; ++x) {
+        const auto [u, v] = SmoothBack(p, x, y);
+        bool deep = true;
+        for (int du = -1; du <= 1; ++du) {
+          for (int dv = -1; dv <= 1; ++dv) deep = deep && InSmoothMask(u + du, v + dv);
+        }
+        if (!deep) continue;
+        ++inside;
+        inside_changed +=
+            std::find(c.pixels.begin(), c.pixels.end(), std::make_pair(x, y)) != c.pixels.end();
+      }
+    }
+    ASSERT_GT(inside, 300) << "frame " << i;
+    EXPECT_GE(inside_changed, inside * 95 / 100) << "frame " << i;
+  }
+}
+
+TEST_F(PoissonBlendSolveInTest, SolvingInThePatchIsCloseToSolvingInTheFrame) {
+  const SolveRun patch = Run("patch");
+  const SolveRun frame = Run("frame");
+  ASSERT_EQ(patch.out.size(), static_cast<size_t>(kSmoothFrames));
+  ASSERT_EQ(frame.out.size(), static_cast<size_t>(kSmoothFrames));
+  const GstVideoInfo info = Info(kBgW, kBgH);
+  const int stride = GST_VIDEO_INFO_PLANE_STRIDE(&info, 0);
+  double sum = 0.0, max = 0.0;
+  int64_t n = 0;
+  for (int i = 0; i < kSmoothFrames; ++i) {
+    EXPECT_EQ(patch.in[i], frame.in[i]);
+    const Changed a = Diff(patch.in[i], patch.out[i]), b = Diff(frame.in[i], frame.out[i]);
+    // The two masks (bilinear at one half, nearest) agree but for a few pixels on the edge.
+    EXPECT_NEAR(a.count, b.count, 0.1 * b.count) << "frame " << i;
+    for (auto [x, y] : a.pixels) {
+      if (std::find(b.pixels.begin(), b.pixels.end(), std::make_pair(x, y)) == b.pixels.end()) {
+        continue;
+      }
+      for (int c = 0; c < 3; ++c) {
+        const size_t k = static_cast<size_t>(y) * stride + 3 * x + c;
+        const double d = std::abs(static_cast<double>(patch.out[i][k]) - frame.out[i][k]);
+        sum += d, max = std::max(max, d), ++n;
+      }
+    }
+  }
+  ASSERT_GT(n, 0);
+  EXPECT_LT(sum / n, 2.0) << "max " << max;
+  EXPECT_LE(max, 16.0);
 }
 
 // Backgrounds of one grey level each, Fill(i), with a `mouth` meta at x = MetaX(i).
