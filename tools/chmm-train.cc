@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <functional>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -57,6 +58,8 @@ const char kUsage[] =
     "  --per-sentence N     crops a training sentence gives the appearance model (default 3)\n"
     "  --jaw-sentences N    training sentences whose frames give the jaw candidates (Sec. 6.2;\n"
     "                       default 40, spread over FILE; 0: no jaw selection)\n"
+    "  --jaw-only           only choose new jaw candidates for the existing bundle BUNDLE (the\n"
+    "                       rest of it is kept; --val is not needed)\n"
     "  --appearance FILE    use this appearance model instead of training one\n"
     "  --dict FILE          CMUdict-format dictionary (default: Debian's pocketsphinx-en-us)\n"
     "  --audio-data DIR     the second training stage: re-train the audio densities of the\n"
@@ -161,13 +164,77 @@ struct Args {
   std::string audio_data, audio_list;
   std::vector<std::string> systems;
   int limit = 0, val_limit = 0, per_sentence = 3, jaw_sentences = 40;
-  bool flat_start = false;
+  bool flat_start = false, jaw_only = false;
   chmm::TrainOptions train;
 };
 
 std::vector<std::string> Limit(std::vector<std::string> ids, int n) {
   if (n > 0 && static_cast<int>(ids.size()) > n) ids.resize(n);
   return ids;
+}
+
+// Jaw selection's candidates (Sec. 6.2): the lower faces of a.jaw_sentences sentences spread over
+// the training list (`fes`, in list order), and how their openings follow the audio energy.
+// Empty (with a message) when there are too few usable frames.
+std::string TrainJaw(const Args& a, const chmm::Corpus& corpus,
+                     const std::vector<chmm::tools::SentenceFrontEnd>& fes,
+                     const chmm::AppearanceModel& appearance,
+                     const std::function<double()>& elapsed) {
+  using namespace chmm;
+  std::vector<const tools::SentenceFrontEnd*> chosen;
+  const size_t n = std::min<size_t>(a.jaw_sentences, fes.size());
+  for (size_t j = 0; j < n; ++j) chosen.push_back(&fes[j * fes.size() / n]);
+  std::vector<float> peaks;
+  const JawPatchSpec spec;
+  const std::vector<JawSample> samples =
+      tools::CollectJawSamples(corpus, chosen, spec, a.train.num_threads, &peaks);
+  try {
+    JawBuildOptions jo;
+    jo.crop_width = appearance.Width();
+    jo.crop_height = appearance.Height();
+    jo.face_units_per_pixel = CropSpec().extent / appearance.Width();
+    JawCandidates jaw = JawCandidates::Build(spec, samples, jo);
+    double mean_peak = 0;
+    for (float p : peaks) mean_peak += p;
+    jaw.set_typical_peak(peaks.empty() ? 0.0 : mean_peak / static_cast<double>(peaks.size()));
+    std::fprintf(stderr,
+                 "[%s] jaw candidates: %d from %zu frames of %zu sentences (opening = %.3f + "
+                 "%.4f x relative energy, face units)\n",
+                 Duration(elapsed()).c_str(), jaw.size(), samples.size(), peaks.size(),
+                 jaw.intercept(), jaw.slope());
+    return jaw.Serialize();
+  } catch (const std::invalid_argument& e) {
+    std::fprintf(stderr, "chmm-train: no jaw selection: %s\n", e.what());
+    return "";
+  }
+}
+
+// --jaw-only: new jaw candidates for the bundle at a.out, everything else kept.
+int RunJawOnly(const Args& a) {
+  using namespace chmm;
+  const auto start = std::chrono::steady_clock::now();
+  auto elapsed = [&] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  };
+  Bundle b = LoadBundle(a.out);
+  const Corpus corpus(a.data);
+  const std::vector<std::string> train_ids = Limit(corpus.ReadList(a.list), a.limit);
+  if (train_ids.empty()) throw std::runtime_error(a.list + ": no sentences");
+  // Only the sentences the candidates come from need their front ends.
+  const size_t n = std::min<size_t>(std::max(a.jaw_sentences, 1), train_ids.size());
+  std::vector<std::string> ids;
+  for (size_t j = 0; j < n; ++j) ids.push_back(train_ids[j * train_ids.size() / n]);
+  tools::FrontEndOptions fo;
+  fo.cache_dir = a.cache;
+  fo.num_threads = a.train.num_threads;
+  const std::vector<tools::SentenceFrontEnd> fes = tools::RunFrontEnds(corpus, ids, fo);
+  Args all = a;
+  all.jaw_sentences = static_cast<int>(n);
+  b.jaw_candidates = TrainJaw(all, corpus, fes, b.appearance, elapsed);
+  if (b.jaw_candidates.empty()) return 1;
+  SaveBundle(b, a.out);
+  std::fprintf(stderr, "wrote %s: new jaw-candidates.bin\n", a.out.c_str());
+  return 0;
 }
 
 int Run(const Args& a) {
@@ -251,35 +318,11 @@ int Run(const Args& a) {
     }
   }
 
-  // Jaw selection's candidates (Sec. 6.2): the lower faces of sentences spread over the training
-  // list, and how their openings follow the audio energy.
+  // Jaw selection's candidates (Sec. 6.2).
   std::string jaw_bytes;
   if (a.jaw_sentences > 0) {
-    std::vector<const tools::SentenceFrontEnd*> chosen;
-    const size_t n = std::min<size_t>(a.jaw_sentences, train_ids.size());
-    for (size_t j = 0; j < n; ++j) chosen.push_back(&fes[j * train_ids.size() / n]);
-    std::vector<float> peaks;
-    const JawPatchSpec spec;
-    const std::vector<JawSample> samples =
-        tools::CollectJawSamples(corpus, chosen, spec, a.train.num_threads, &peaks);
-    try {
-      JawBuildOptions jo;
-      jo.crop_width = appearance.Width();
-      jo.crop_height = appearance.Height();
-      jo.face_units_per_pixel = CropSpec().extent / appearance.Width();
-      JawCandidates jaw = JawCandidates::Build(spec, samples, jo);
-      double mean_peak = 0;
-      for (float p : peaks) mean_peak += p;
-      jaw.set_typical_peak(peaks.empty() ? 0.0 : mean_peak / static_cast<double>(peaks.size()));
-      jaw_bytes = jaw.Serialize();
-      std::fprintf(stderr,
-                   "[%s] jaw candidates: %d from %zu frames of %zu sentences (opening = %.3f + "
-                   "%.4f x relative energy, face units)\n",
-                   Duration(elapsed()).c_str(), jaw.size(), samples.size(), peaks.size(),
-                   jaw.intercept(), jaw.slope());
-    } catch (const std::invalid_argument& e) {
-      std::fprintf(stderr, "chmm-train: no jaw selection: %s\n", e.what());
-    }
+    const std::vector<tools::SentenceFrontEnd> train_fes(fes.begin(), fes.begin() + train_ids.size());
+    jaw_bytes = TrainJaw(a, corpus, train_fes, appearance, elapsed);
   }
 
   std::vector<AvUtterance> train, val;
@@ -468,6 +511,10 @@ int main(int argc, char** argv) {
       a.flat_start = true;
       continue;
     }
+    if (arg == "--jaw-only") {
+      a.jaw_only = true;
+      continue;
+    }
     if (i + 1 >= argc) return Usage(arg + " needs a value");
     const char* v = argv[++i];
     try {
@@ -503,6 +550,18 @@ int main(int argc, char** argv) {
       }
     } catch (const std::exception& e) {
       return Usage(e.what());
+    }
+  }
+  if (a.jaw_only) {
+    if (a.data.empty() || a.list.empty() || a.out.empty()) {
+      return Usage("--jaw-only needs --data, --list and --out");
+    }
+    if (a.jaw_sentences < 1) return Usage("--jaw-only needs --jaw-sentences of at least 1");
+    try {
+      return RunJawOnly(a);
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "chmm-train: %s\n", e.what());
+      return 1;
     }
   }
   if (a.data.empty() || a.list.empty() || a.val.empty() || a.out.empty()) {

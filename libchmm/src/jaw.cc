@@ -8,6 +8,7 @@
 #include <limits>
 #include <memory>
 #include <stdexcept>
+#include <utility>
 
 #include "chmm/binio.h"
 #include "chmm/poisson.h"
@@ -157,54 +158,82 @@ JawCandidates JawCandidates::Build(const JawPatchSpec& spec, const std::vector<J
   j.slope_ = var > 1e-12 ? (sxy - sx * sy / n) / var : 0.0;
   j.intercept_ = (sy - j.slope_ * sx) / n;
 
-  // Candidates at evenly spaced quantiles of the opening; each the usable frame nearest it.
-  std::vector<size_t> chosen;
-  for (int c = 0; c < opts.candidates; ++c) {
-    const double q = 0.02 + 0.96 * c / (opts.candidates - 1);
-    const double target = Quantile(openings, q);
-    size_t best = usable[0];
-    for (size_t i : usable) {
-      if (std::abs(samples[i].opening - target) < std::abs(samples[best].opening - target))
-        best = i;
+  // The mask first, from every usable frame: their mean lower-face outline, reaching down to the
+  // chin of the widest opening (the 98 % quantile), moved in at the sides and the top so that the
+  // seam lies on skin; and the mouth's ellipse. One pixel clear of the patch's edge so that the
+  // seam lies inside the patch.
+  const size_t points = samples[usable[0]].outline_xy.size();
+  std::vector<double> mean_xy(points, 0.0);
+  double mean_opening = 0;
+  for (size_t i : usable) {
+    if (samples[i].outline_xy.size() != points) {
+      throw std::invalid_argument("JawCandidates: outlines of different lengths");
     }
-    if (std::find(chosen.begin(), chosen.end(), best) == chosen.end()) chosen.push_back(best);
+    for (size_t p = 0; p < points; ++p) mean_xy[p] += samples[i].outline_xy[p] / usable.size();
+    mean_opening += samples[i].opening / static_cast<double>(usable.size());
   }
-  std::sort(chosen.begin(), chosen.end(),
-            [&](size_t a, size_t b) { return samples[a].opening < samples[b].opening; });
-
-  // The mask: every candidate's lower face, pushed out beyond the jaw line, and the mouth's
-  // ellipse; one pixel clear of the patch's edge so that the seam lies inside the patch.
+  const std::vector<float> mean(mean_xy.begin(), mean_xy.end());
   const double down = opts.margin_units / opts.face_units_per_pixel,
                in = opts.inset_units / opts.face_units_per_pixel;
+  const double lowest =
+      std::max(0.0, (Quantile(openings, 0.98) - mean_opening) / opts.face_units_per_pixel);
+  const std::vector<float> outline = Reshape(mean, down + lowest, in);
   j.mask_.assign(size_t(spec.width) * spec.height, 0);
   j.mouth_mask_.assign(j.mask_.size(), 0);
   const double a = opts.crop_width / 2.0 - opts.ellipse_margin,
                b = opts.crop_height / 2.0 - opts.ellipse_margin;
   const double ecx = spec.mouth_x + (opts.crop_width - 1) / 2.0,
                ecy = spec.mouth_y + (opts.crop_height - 1) / 2.0;
-  // One outline for all: the candidates' mean, reaching down to the lowest candidate's chin (the
-  // union of theirs would take in the training video's background where the head moved).
-  std::vector<float> mean(samples[chosen[0]].outline_xy.size(), 0.0f);
-  double mean_opening = 0;
-  for (size_t i : chosen) {
-    if (samples[i].outline_xy.size() != mean.size()) {
-      throw std::invalid_argument("JawCandidates: outlines of different lengths");
-    }
-    for (size_t p = 0; p < mean.size(); ++p) mean[p] += samples[i].outline_xy[p] / chosen.size();
-    mean_opening += samples[i].opening / static_cast<double>(chosen.size());
-  }
-  const double lowest = (samples[chosen.back()].opening - mean_opening) / opts.face_units_per_pixel;
-  const std::vector<std::vector<float>> outlines = {Reshape(mean, down + lowest, in)};
+  std::vector<std::pair<int, int>> inside;  // the mask's pixels
   for (int y = 1; y < spec.height - 1; ++y) {
     for (int x = 1; x < spec.width - 1; ++x) {
       const double dx = (x - ecx) / a, dy = (y - ecy) / b;
       const bool mouth = a > 0 && b > 0 && dx * dx + dy * dy <= 1.0;
-      bool face = mouth;
-      for (size_t k = 0; k < outlines.size() && !face; ++k) face = InsidePolygon(outlines[k], x, y);
+      const bool face = mouth || InsidePolygon(outline, x, y);
       j.mask_[size_t(y) * spec.width + x] = face ? 255 : 0;
       j.mouth_mask_[size_t(y) * spec.width + x] = mouth ? 255 : 0;
+      if (face) inside.emplace_back(x, y);
     }
   }
+
+  // How much of the mask above a frame's own chin its own face covers: a frame whose head is
+  // turned shows the training video's background inside the mask, which cloning would paste.
+  const size_t chin = 2 * (8 - 2);  // landmark 8 in the outline (jaw 2..14 first)
+  auto coverage = [&](const JawSample& f) {
+    const double chin_y = f.outline_xy[chin + 1];
+    int above = 0, covered = 0;
+    for (const auto& [x, y] : inside) {
+      if (y >= chin_y) continue;
+      ++above;
+      covered += InsidePolygon(f.outline_xy, x, y);
+    }
+    return above > 0 ? static_cast<double>(covered) / above : 1.0;
+  };
+
+  // Candidates at evenly spaced quantiles of the opening: each the usable frame nearest it whose
+  // face covers the mask (else, of the nearest few hundred, the one that covers it best).
+  std::vector<size_t> chosen;
+  for (int c = 0; c < opts.candidates; ++c) {
+    const double q = 0.02 + 0.96 * c / (opts.candidates - 1);
+    const double target = Quantile(openings, q);
+    std::vector<size_t> order = usable;
+    std::sort(order.begin(), order.end(), [&](size_t u, size_t v) {
+      return std::abs(samples[u].opening - target) < std::abs(samples[v].opening - target);
+    });
+    size_t best = order[0];
+    double best_cover = -1;
+    for (size_t k = 0; k < std::min<size_t>(order.size(), 300); ++k) {
+      const double cover = coverage(samples[order[k]]);
+      if (cover > best_cover) {
+        best_cover = cover;
+        best = order[k];
+      }
+      if (cover >= opts.min_coverage) break;
+    }
+    if (std::find(chosen.begin(), chosen.end(), best) == chosen.end()) chosen.push_back(best);
+  }
+  std::sort(chosen.begin(), chosen.end(),
+            [&](size_t u, size_t v) { return samples[u].opening < samples[v].opening; });
   j.rgb_.reserve(chosen.size() * patch);
   for (size_t i : chosen) {
     j.openings_.push_back(samples[i].opening);

@@ -59,6 +59,9 @@ struct JawBuildOptions {
   double max_angle_rad = 0.06;  // candidates are taken from frames with |roll| below this
   double margin_units = 0.12;   // the mask beyond the chin, face units
   double inset_units = 0.06;    // ... and inside the face's sides and below the nose
+  // A candidate's own face must cover this share of the mask above its chin (a turned head
+  // shows the training video's background there).
+  double min_coverage = 0.995;
   double face_units_per_pixel = 1.4 / 64;  // the patch's scale (CropSpec's)
   int crop_width = 64, crop_height = 40;   // the mouth crop in the patch
   int ellipse_margin = 2;                  // the mouth ellipse, in from the crop's edge
