@@ -1006,6 +1006,10 @@ TEST_F(PcaMouthTest, JawFollowsTheEnergy) {
   PushWithEnergy(h.get(), frames, {20.0f, 5.0f, 15.0f, 20.0f});
   const std::vector<OutFrame> out = PullAll(h.get());
   ASSERT_EQ(out.size(), 4u);
+  for (const OutFrame& f : out) {
+    ASSERT_EQ(f.format, GST_VIDEO_FORMAT_RGBA);
+    ASSERT_EQ(f.rgb.size(), size_t(kJawW) * kJawH * 4);
+  }
   const chmm::JawCandidates jaw = TestJaw();
   const double widest = jaw.opening(jaw.size() - 1), closed = jaw.opening(0);
   EXPECT_NEAR(ChinOpening(out[0]), widest, 0.003);

@@ -184,12 +184,15 @@ JawCandidates JawCandidates::Build(const JawPatchSpec& spec, const std::vector<J
                b = opts.crop_height / 2.0 - opts.ellipse_margin;
   const double ecx = spec.mouth_x + (opts.crop_width - 1) / 2.0,
                ecy = spec.mouth_y + (opts.crop_height - 1) / 2.0;
+  // Another face in the background may be narrower or turned: the seam stays this close to the
+  // mouth's centre, well inside any face's cheeks.
+  const double half_width = opts.max_half_width_units / opts.face_units_per_pixel;
   std::vector<std::pair<int, int>> inside;  // the mask's pixels
   for (int y = 1; y < spec.height - 1; ++y) {
     for (int x = 1; x < spec.width - 1; ++x) {
       const double dx = (x - ecx) / a, dy = (y - ecy) / b;
       const bool mouth = a > 0 && b > 0 && dx * dx + dy * dy <= 1.0;
-      const bool face = mouth || InsidePolygon(outline, x, y);
+      const bool face = mouth || (std::abs(x - ecx) <= half_width && InsidePolygon(outline, x, y));
       j.mask_[size_t(y) * spec.width + x] = face ? 255 : 0;
       j.mouth_mask_[size_t(y) * spec.width + x] = mouth ? 255 : 0;
       if (face) inside.emplace_back(x, y);
@@ -198,9 +201,10 @@ JawCandidates JawCandidates::Build(const JawPatchSpec& spec, const std::vector<J
 
   // How much of the mask above a frame's own chin its own face covers: a frame whose head is
   // turned shows the training video's background inside the mask, which cloning would paste.
-  const size_t chin = 2 * (8 - 2);  // landmark 8 in the outline (jaw 2..14 first)
   auto coverage = [&](const JawSample& f) {
-    const double chin_y = f.outline_xy[chin + 1];
+    double chin_y = f.outline_xy[1];  // the outline's lowest point
+    for (size_t p = 1; p < f.outline_xy.size(); p += 2)
+      chin_y = std::max<double>(chin_y, f.outline_xy[p]);
     int above = 0, covered = 0;
     for (const auto& [x, y] : inside) {
       if (y >= chin_y) continue;

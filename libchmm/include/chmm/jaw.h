@@ -58,7 +58,8 @@ struct JawBuildOptions {
   int candidates = 12;          // openings at evenly spaced quantiles, 2 % to 98 %
   double max_angle_rad = 0.06;  // candidates are taken from frames with |roll| below this
   double margin_units = 0.12;   // the mask beyond the chin, face units
-  double inset_units = 0.06;    // ... and inside the face's sides and below the nose
+  double inset_units = 0.08;    // ... and inside the face's sides and below the nose
+  double max_half_width_units = 0.7;  // ... and at most this far left or right of the mouth
   // A candidate's own face must cover this share of the mask above its chin (a turned head
   // shows the training video's background there).
   double min_coverage = 0.995;
