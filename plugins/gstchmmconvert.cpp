@@ -531,7 +531,8 @@ static int gst_chmm_convert_max_segment_frames(const GstChmmConvertSettings& s) 
 
 // NULL->READY (and READY->PAUSED when the property changed in READY): the bundle and the parts of
 // it the recogniser parses. On failure (error posted) the element keeps no bundle.
-static bool gst_chmm_convert_load_bundle(GstChmmConvert* self, const std::string& path) {
+static bool gst_chmm_convert_load_bundle(GstChmmConvert* self, const std::string& path,
+                                         const std::string& system) {
   GstChmmConvertState* st = self->state;
 
   st->bundle.reset();
@@ -542,7 +543,12 @@ static bool gst_chmm_convert_load_bundle(GstChmmConvert* self, const std::string
     return false;
   }
   try {
-    auto bundle = std::make_unique<chmm::Bundle>(chmm::LoadBundle(path));
+    // Only the system the element converts with is read (most of a bundle's bytes are the
+    // other systems).
+    chmm::BundleLoadOptions parts;
+    parts.all_systems = false;
+    parts.systems = {system};
+    auto bundle = std::make_unique<chmm::Bundle>(chmm::LoadBundle(path, parts));
     st->bigram = bundle->Bigram();
     st->dictionary = bundle->Pronunciations();
     st->bundle = std::move(bundle);
@@ -571,14 +577,19 @@ static bool gst_chmm_convert_start(GstChmmConvert* self) {
   GstChmmConvertState* st = self->state;
   const GstChmmConvertSettings s = gst_chmm_convert_get_settings(self);
 
-  if (!st->bundle || st->bundle_path != s.bundle) {
-    if (!gst_chmm_convert_load_bundle(self, s.bundle)) return false;
+  // Reloaded when the bundle changed, or the system did (READY) to one not loaded yet.
+  const bool has = st->bundle && std::find(st->bundle->system_names.begin(),
+                                           st->bundle->system_names.end(),
+                                           s.system) != st->bundle->system_names.end();
+  if (!st->bundle || st->bundle_path != s.bundle ||
+      (has && !gst_chmm_convert_find_system(*st->bundle, s.system))) {
+    if (!gst_chmm_convert_load_bundle(self, s.bundle, s.system)) return false;
   }
   const chmm::Bundle& bundle = *st->bundle;
   const chmm::AvModel* system = gst_chmm_convert_find_system(bundle, s.system);
   if (!system) {
     std::string names;
-    for (const chmm::AvModel& m : bundle.systems) names += (names.empty() ? "" : ", ") + m.name;
+    for (const std::string& m : bundle.system_names) names += (names.empty() ? "" : ", ") + m;
     GST_ELEMENT_ERROR(self, LIBRARY, SETTINGS,
                       ("Unknown system \"%s\": the bundle %s has %s", s.system.c_str(),
                        st->bundle_path.c_str(), names.empty() ? "none" : names.c_str()),
@@ -1229,11 +1240,13 @@ static GstStateChangeReturn gst_chmm_convert_change_state(GstElement* element,
   GstChmmConvert* self = GST_CHMM_CONVERT(element);
 
   switch (transition) {
-    case GST_STATE_CHANGE_NULL_TO_READY:
-      if (!gst_chmm_convert_load_bundle(self, gst_chmm_convert_get_settings(self).bundle)) {
+    case GST_STATE_CHANGE_NULL_TO_READY: {
+      const GstChmmConvertSettings now = gst_chmm_convert_get_settings(self);
+      if (!gst_chmm_convert_load_bundle(self, now.bundle, now.system)) {
         return GST_STATE_CHANGE_FAILURE;
       }
       break;
+    }
     case GST_STATE_CHANGE_READY_TO_PAUSED:
       if (!gst_chmm_convert_start(self)) return GST_STATE_CHANGE_FAILURE;
       break;

@@ -417,8 +417,12 @@ static bool gst_pca_mouth_load_bundle(GstPcaMouth* self, const std::string& path
   }
   auto model = std::make_unique<GstPcaMouthModel>();
   try {
-    chmm::Bundle bundle = chmm::LoadBundle(path);
-    // Only the eigenmouths and the typical mouths are needed; the AV models are let go.
+    // Only the eigenmouths, the typical mouths and the jaw candidates are needed: the AV models
+    // are not read.
+    chmm::BundleLoadOptions parts;
+    parts.recognition = false;
+    parts.all_systems = false;
+    chmm::Bundle bundle = chmm::LoadBundle(path, parts);
     model->appearance = std::move(bundle.appearance);
     if (!bundle.typical_mouths.empty()) {
       model->typical =

@@ -81,6 +81,35 @@ TEST(Bundle, RoundTrip) {
   }
 }
 
+// Loading part of a bundle: only the systems asked for (the names of all of them are still
+// there), without the recognition model; the files not read are not checked.
+TEST(Bundle, LoadsOnlyWhatIsAskedFor) {
+  const std::string dir = Dir("parts");
+  SaveBundle(SmallBundle(), dir);
+  BundleLoadOptions one;
+  one.all_systems = false;
+  one.systems = {"ph-chmm", "ph-nn"};
+  const Bundle b = LoadBundle(dir, one);
+  ASSERT_EQ(b.systems.size(), 1u);
+  EXPECT_EQ(b.systems[0].name, "ph-chmm");
+  EXPECT_EQ(b.systems[0].chains[0].stay(7, 2), 0.25);
+  EXPECT_EQ(b.system_names.size(), 6u);
+  EXPECT_EQ(b.recognition.name, "recognition");
+  EXPECT_EQ(LoadBundle(dir).system_names, b.system_names);
+
+  BundleLoadOptions none;
+  none.all_systems = false;
+  none.recognition = false;
+  // A damaged file that is not read does not stop the rest from loading; the full load refuses it.
+  Rewrite(dir + "/ph-hmm.avm", [](std::string* s) { (*s)[s->size() / 2] ^= 1; });
+  Rewrite(dir + "/recognition.avm", [](std::string* s) { (*s)[s->size() / 2] ^= 1; });
+  const Bundle c = LoadBundle(dir, none);
+  EXPECT_TRUE(c.systems.empty());
+  EXPECT_EQ(c.appearance.FeatureDim(), 9);
+  EXPECT_NE(LoadError(dir).find("checksum mismatch"), std::string::npos);
+  EXPECT_NE(LoadError(dir).find("recognition.avm"), std::string::npos);
+}
+
 // The optional files: absent in older bundles (empty fields), carried and checked when present.
 TEST(Bundle, OptionalBigramAndStateMeans) {
   Bundle b = SmallBundle();

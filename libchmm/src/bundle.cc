@@ -3,6 +3,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cctype>
 #include <cinttypes>
 #include <cstdio>
@@ -165,7 +166,7 @@ void SaveBundle(const Bundle& b, const std::string& dir_in) {
   fs::remove_all(old, ec);
 }
 
-Bundle LoadBundle(const std::string& dir) {
+Bundle LoadBundle(const std::string& dir, const BundleLoadOptions& opts) {
   if (!IsDirectory(dir)) throw std::runtime_error(dir + ": not a folder (a chmm model bundle)");
   const std::string man_path = dir + "/MANIFEST";
   if (!FileExists(man_path)) throw std::runtime_error(dir + ": no MANIFEST: not a chmm bundle");
@@ -217,8 +218,27 @@ Bundle LoadBundle(const std::string& dir) {
         }
       });
   if (files.size() > kMaxManifestFiles) throw std::runtime_error(man_path + ": too many files");
+  b.system_names = system_names;
+  // The systems to load: the requested ones the bundle has (the caller sees the others are not in
+  // system_names).
+  std::vector<std::string> wanted;
+  for (const std::string& n : system_names) {
+    const auto& asked = opts.systems;
+    if (opts.all_systems || std::find(asked.begin(), asked.end(), n) != asked.end()) {
+      wanted.push_back(n);
+    }
+  }
+  // Files that are not wanted are not read.
+  auto skipped = [&](const std::string& name) {
+    if (name == "recognition.avm") return !opts.recognition;
+    for (const std::string& n : system_names) {
+      if (name == n + ".avm") return std::find(wanted.begin(), wanted.end(), n) == wanted.end();
+    }
+    return false;
+  };
   std::map<std::string, std::string> contents;
   for (const auto& [name, size, hex] : files) {
+    if (skipped(name)) continue;
     const std::string path = dir + "/" + name;
     if (!FileExists(path)) throw std::runtime_error(path + ": missing (the manifest lists it)");
     std::string bytes = ReadFileBytes(path);
@@ -243,13 +263,15 @@ Bundle LoadBundle(const std::string& dir) {
   b.attribution = need("ATTRIBUTION.txt");
   while (!b.attribution.empty() && b.attribution.back() == '\n') b.attribution.pop_back();
   b.appearance = AppearanceModel::Parse(need("appearance.app"), dir + "/appearance.app");
-  b.recognition = ParseAvModelFile(need("recognition.avm"), dir + "/recognition.avm");
-  for (const std::string& n : system_names) {
+  if (opts.recognition) {
+    b.recognition = ParseAvModelFile(need("recognition.avm"), dir + "/recognition.avm");
+  }
+  for (const std::string& n : wanted) {
     AvModel m = ParseAvModelFile(need(n + ".avm"), dir + "/" + n + ".avm");
     if (m.name != n) {
       throw std::runtime_error(dir + "/" + n + ".avm: holds model '" + m.name + "'");
     }
-    if (m.audio_dim != b.recognition.audio_dim ||
+    if ((opts.recognition && m.audio_dim != b.recognition.audio_dim) ||
         (m.UsesVisual() && m.visual_dim != b.appearance.FeatureDim())) {
       throw std::runtime_error(dir + "/" + n +
                                ".avm: feature dimensions disagree with the "

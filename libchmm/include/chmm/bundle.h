@@ -40,7 +40,8 @@ constexpr int kBundleFormatVersion = 1;
 struct Bundle {
   AppearanceModel appearance;
   AvModel recognition;
-  std::vector<AvModel> systems;
+  std::vector<AvModel> systems;            // the systems loaded (all of them by default)
+  std::vector<std::string> system_names;   // every system the bundle has, loaded or not
   std::string dictionary;     // CMUdict-format text
   std::string training_json;  // may be empty
   // Optional files (bundles written before they existed lack them):
@@ -58,8 +59,20 @@ struct Bundle {
   Dictionary Pronunciations() const;
 };
 
+// What LoadBundle reads: a program that needs part of a bundle (pcamouth: the eigenmouths, the
+// typical mouths and the jaw candidates; chmmconvert: one system) skips reading, checking and
+// parsing the rest, most of a bundle's bytes and of its load time. The manifest is always
+// checked, and every file that is read is checked against it.
+struct BundleLoadOptions {
+  bool recognition = true;  // recognition.avm
+  bool all_systems = true;  // every <system>.avm
+  // When !all_systems: only those of these systems that the bundle has (Bundle::system_names
+  // lists what it has).
+  std::vector<std::string> systems;
+};
+
 void SaveBundle(const Bundle& bundle, const std::string& dir);
-Bundle LoadBundle(const std::string& dir);
+Bundle LoadBundle(const std::string& dir, const BundleLoadOptions& opts = {});
 
 // One AV model file on its own (the format above).
 std::string SerializeAvModelFile(const AvModel& model, const std::string& attribution);
