@@ -36,7 +36,9 @@
  * crop (1.4 x 0.875 inter-ocular distances, rotated with the head), with a `chmm/mouth` parameter
  * structure holding `centre-x`, `centre-y`, `angle` (radians, clockwise in the image), `scale`
  * (pixels per inter-ocular distance), `width` (mouth width, pixels), `opening` (inner-lip gap over
- * mouth width), `held` and `found`. A frame without a mouth gets no meta.
+ * mouth width), `held`, `found` and `face-outline` (the face below the nose, a closed polygon in
+ * frame pixels: an array of doubles x0, y0, x1, y1, ... over jaw landmarks 2 to 14 then nostrils
+ * 35 to 31; poissonblend keeps its seam inside it). A frame without a mouth gets no meta.
  *
  * With #GstMouthTrack:post-messages, every frame also posts an element message named `mouthtrack`
  * with `timestamp`, `stream-time`, `running-time` and `duration` (as level does), `found`,
@@ -389,6 +391,25 @@ static void gst_mouth_track_set_pose(GstStructure* s, const chmm::MouthObservati
                     obs.opening, nullptr);
 }
 
+// The face below the nose as a closed polygon, frame pixels: jaw landmarks 2..14, then nostrils
+// 35..31 (chmm::ExtractJawPatch's order), as x0, y0, x1, y1, ... (a GstValueArray of doubles).
+static void gst_mouth_track_set_outline(GstStructure* s, const chmm::MouthObservation& obs) {
+  GValue array = G_VALUE_INIT;
+  GValue v = G_VALUE_INIT;
+  gst_value_array_init(&array, 2 * (13 + 5));
+  g_value_init(&v, G_TYPE_DOUBLE);
+  auto append = [&](const chmm::PointF& p) {
+    g_value_set_double(&v, p.x);
+    gst_value_array_append_value(&array, &v);
+    g_value_set_double(&v, p.y);
+    gst_value_array_append_value(&array, &v);
+  };
+  for (int i = 2; i <= 14; ++i) append(obs.jaw[i]);
+  for (int i = 4; i >= 0; --i) append(obs.nostrils[i]);
+  g_value_unset(&v);
+  gst_structure_take_value(s, "face-outline", &array);
+}
+
 static void gst_mouth_track_add_meta(GstBuffer* buffer, const chmm::MouthObservation& obs) {
   GstVideoRegionOfInterestMeta* meta = gst_buffer_add_video_region_of_interest_meta(
       buffer, "mouth", static_cast<guint>(obs.bbox.x), static_cast<guint>(obs.bbox.y),
@@ -398,6 +419,8 @@ static void gst_mouth_track_add_meta(GstBuffer* buffer, const chmm::MouthObserva
   gst_mouth_track_set_pose(s, obs);
   gst_structure_set(s, "held", G_TYPE_BOOLEAN, obs.held, "found", G_TYPE_BOOLEAN, obs.found,
                     nullptr);
+  // Held: the last good frame's landmarks, which go with its pose (held too).
+  gst_mouth_track_set_outline(s, obs);
   gst_video_region_of_interest_meta_add_param(meta, s);
 }
 

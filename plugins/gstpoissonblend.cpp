@@ -42,7 +42,10 @@
  * (`chmm/mouth`: centre, angle, scale), the one chmm::ExtractMouthCrop uses. A buffer without
  * the meta, or with found=false, reuses the last placement (none yet: pass through). The crop is
  * the whole mouth frame, or the rectangle of the mouth frame's own `mouth` ROI meta (a lower-face
- * patch with the mouth inside it). With `fixed` the whole mouth frame, scaled by
+ * patch with the mouth inside it). When the meta has a `face-outline` (mouthtrack's background face
+ * below the nose), the mask is clipped to that face, moved in by #GstPoissonBlend:face-inset at the
+ * sides and the top and out by #GstPoissonBlend:chin-margin below the chin, so that the seam lies
+ * on the background's face (#GstPoissonBlend:clip-to-face). With `fixed` the whole mouth frame, scaled by
  * #GstPoissonBlend:scale, goes at (#GstPoissonBlend:x, #GstPoissonBlend:y), unrotated.
  *
  * With #GstPoissonBlend:end-with `background` (the default) the output ends with the background;
@@ -114,6 +117,18 @@ typedef enum {
 #define DEFAULT_END_WITH GST_POISSON_BLEND_END_WITH_BACKGROUND
 #define DEFAULT_BACKGROUND_LOOP GST_POISSON_BLEND_LOOP_NONE
 #define DEFAULT_LOOP_MAX_BYTES (G_GUINT64_CONSTANT(256) << 20)
+#define DEFAULT_CLIP_TO_FACE TRUE
+#define DEFAULT_FACE_INSET 0.06
+#define DEFAULT_CHIN_MARGIN 0.4
+
+// Solvers kept for the masks seen last (solve-in=patch with a face that clips the mask: a few
+// masks recur as the face moves).
+constexpr size_t kSolverCacheSize = 8;
+// The face outline in mouth-frame pixels is rounded to whole pixels, and a vertex moves to its new
+// rounding only when it is more than this far from where it was (pixels): landmark jitter of a
+// pixel does not change the mask, so does not build a solver (on GRID onto GRID, 27 solvers in 74
+// frames where plain rounding built 36).
+constexpr double kOutlineHysteresis = 1.0;
 
 enum {
   PROP_0,
@@ -127,6 +142,9 @@ enum {
   PROP_LOOP_MAX_BYTES,
   PROP_SOLVE_IN,
   PROP_SOLVER_BUILDS,
+  PROP_CLIP_TO_FACE,
+  PROP_FACE_INSET,
+  PROP_CHIN_MARGIN,
 };
 
 #define GST_TYPE_POISSON_BLEND_PLACEMENT (gst_poisson_blend_placement_get_type())
@@ -221,11 +239,26 @@ struct GstPoissonBlendSettings {
   GstPoissonBlendEndWith end_with = DEFAULT_END_WITH;
   GstPoissonBlendLoop background_loop = DEFAULT_BACKGROUND_LOOP;
   guint64 loop_max_bytes = DEFAULT_LOOP_MAX_BYTES;
+  bool clip_to_face = DEFAULT_CLIP_TO_FACE;
+  double face_inset = DEFAULT_FACE_INSET;
+  double chin_margin = DEFAULT_CHIN_MARGIN;
 };
 
-// Where the crop goes: mouth-frame pixel (u, v) -> frame point m * (u, v, 1).
+// Where the crop goes: mouth-frame pixel (u, v) -> frame point m * (u, v, 1); and the background
+// face below the nose (the meta's face-outline, frame pixels; empty without one) at `scale` frame
+// pixels per face unit.
 struct GstPoissonBlendPlace {
   cv::Matx23d m;
+  std::vector<cv::Point2d> outline;
+  double scale = 0.0;
+};
+
+// A solver and the mask it was built for (w x h bytes), with the mask's hash.
+struct GstPoissonBlendSolverEntry {
+  int w = 0, h = 0;
+  uint64_t hash = 0;
+  std::vector<uint8_t> mask;
+  std::unique_ptr<chmm::PoissonSolver> solver;
 };
 
 // Everything C++ the element owns, behind the one pointer made in init and deleted in finalize.
@@ -241,11 +274,12 @@ struct GstPoissonBlendState {
   bool have_mouth_info = false;
   GstBuffer* mouth = nullptr;  // the held mouth frame
   std::optional<GstPoissonBlendPlace> last_place;
-  // The solver of the last mask, and that mask (bytes of the solver's size). Solving in the
-  // frame the mask is the one warped into the frame box; in the patch, the mouth frame's own.
-  std::unique_ptr<chmm::PoissonSolver> solver;
-  std::vector<uint8_t> solver_mask;
-  int solver_w = 0, solver_h = 0;
+  // The solvers of the last kSolverCacheSize distinct masks, the latest used first. Solving in
+  // the frame a mask is the one warped into the frame box; in the patch, the mouth frame's own
+  // (clipped by the face, if any).
+  std::vector<GstPoissonBlendSolverEntry> solvers;
+  // The face outline in mouth-frame pixels as last rounded (kOutlineHysteresis).
+  std::vector<cv::Point2d> outline_q;
   // Solvers built since READY->PAUSED (read by the solver-builds property, from any thread).
   std::atomic<guint64> solver_builds{0};
   std::vector<uint8_t> patch, mask, crop_mask;
@@ -288,9 +322,8 @@ struct GstPoissonBlendState {
   void Reset() {
     gst_clear_buffer(&mouth);
     last_place.reset();
-    solver.reset();
-    solver_mask.clear();
-    solver_w = solver_h = 0;
+    solvers.clear();
+    outline_q.clear();
     have_bg_info = have_mouth_info = false;
     ClearTail();
   }
@@ -415,6 +448,43 @@ static void gst_poisson_blend_class_init(GstPoissonBlendClass* klass) {
                           "Poisson solvers built since READY->PAUSED (one a distinct mask)", 0,
                           G_MAXUINT64, 0,
                           static_cast<GParamFlags>(G_PARAM_READABLE | G_PARAM_STATIC_STRINGS)));
+  /**
+   * GstPoissonBlend:clip-to-face:
+   *
+   * With auto placement, when the background's `chmm/mouth` structure has a `face-outline`
+   * (mouthtrack's: the background face below the nose), clone only inside that face: the mask is
+   * intersected with the outline moved in by #GstPoissonBlend:face-inset at the sides and the
+   * top and out by #GstPoissonBlend:chin-margin below the chin, so that the seam lies on the
+   * background's face, not on what is beside it. Without the field nothing is clipped.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_CLIP_TO_FACE,
+      g_param_spec_boolean("clip-to-face", "Clip to face",
+                           "Clone only inside the background's face outline (auto placement, "
+                           "when the meta has face-outline)",
+                           DEFAULT_CLIP_TO_FACE, flags));
+  /**
+   * GstPoissonBlend:face-inset:
+   *
+   * With #GstPoissonBlend:clip-to-face, face units (the meta's `scale` is frame pixels per face
+   * unit) by which the face outline is moved in at the sides and the top: the seam stays on skin.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_FACE_INSET,
+      g_param_spec_double("face-inset", "Face inset",
+                          "Face units the face outline is moved in at the sides and the top", 0.0,
+                          1.0, DEFAULT_FACE_INSET, flags));
+  /**
+   * GstPoissonBlend:chin-margin:
+   *
+   * With #GstPoissonBlend:clip-to-face, face units by which the face outline is moved out below
+   * the chin, so that a jaw lower than the background's still fits.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_CHIN_MARGIN,
+      g_param_spec_double("chin-margin", "Chin margin",
+                          "Face units the face outline is moved out below the chin", 0.0, 2.0,
+                          DEFAULT_CHIN_MARGIN, flags));
   /**
    * GstPoissonBlend:end-with:
    *
@@ -544,6 +614,15 @@ static void gst_poisson_blend_set_property(GObject* object, guint prop_id, const
     case PROP_LOOP_MAX_BYTES:
       p.loop_max_bytes = g_value_get_uint64(value);
       break;
+    case PROP_CLIP_TO_FACE:
+      p.clip_to_face = g_value_get_boolean(value);
+      break;
+    case PROP_FACE_INSET:
+      p.face_inset = g_value_get_double(value);
+      break;
+    case PROP_CHIN_MARGIN:
+      p.chin_margin = g_value_get_double(value);
+      break;
     default:
       G_OBJECT_WARN_INVALID_PROPERTY_ID(object, prop_id, pspec);
       break;
@@ -588,6 +667,15 @@ static void gst_poisson_blend_get_property(GObject* object, guint prop_id, GValu
     case PROP_LOOP_MAX_BYTES:
       g_value_set_uint64(value, p.loop_max_bytes);
       break;
+    case PROP_CLIP_TO_FACE:
+      g_value_set_boolean(value, p.clip_to_face);
+      break;
+    case PROP_FACE_INSET:
+      g_value_set_double(value, p.face_inset);
+      break;
+    case PROP_CHIN_MARGIN:
+      g_value_set_double(value, p.chin_margin);
+      break;
     default:
       G_OBJECT_WARN_INVALID_PROPERTY_ID(object, prop_id, pspec);
       break;
@@ -627,6 +715,7 @@ static GstFlowReturn gst_poisson_blend_flush(GstAggregator* agg) {
   GstPoissonBlend* self = GST_POISSON_BLEND(agg);
   gst_clear_buffer(&self->state->mouth);
   self->state->last_place.reset();
+  self->state->outline_q.clear();
   // After a seek the background starts again elsewhere: what was kept is no longer its start.
   self->state->ClearTail();
   return GST_FLOW_OK;
@@ -710,8 +799,31 @@ static GstFlowReturn gst_poisson_blend_update_src_caps(GstAggregator* agg, GstCa
   return GST_FLOW_OK;
 }
 
-// The pose in a `mouth` ROI meta's `chmm/mouth` structure, if found.
-static bool gst_poisson_blend_read_meta(GstBuffer* buffer, chmm::MouthObservation* obs) {
+// The `face-outline` field of a `chmm/mouth` structure (doubles x0, y0, x1, y1, ..., at least
+// three points): the points, or none when the field is absent or not such an array.
+static std::vector<cv::Point2d> gst_poisson_blend_read_outline(const GstStructure* s) {
+  std::vector<cv::Point2d> out;
+  const GValue* array = gst_structure_get_value(s, "face-outline");
+  if (!array || !GST_VALUE_HOLDS_ARRAY(array)) return out;
+  const guint n = gst_value_array_get_size(array);
+  if (n < 6 || n % 2 != 0) return out;
+  for (guint i = 0; i < n; i += 2) {
+    const GValue* x = gst_value_array_get_value(array, i);
+    const GValue* y = gst_value_array_get_value(array, i + 1);
+    if (!G_VALUE_HOLDS_DOUBLE(x) || !G_VALUE_HOLDS_DOUBLE(y) ||
+        !std::isfinite(g_value_get_double(x)) || !std::isfinite(g_value_get_double(y))) {
+      out.clear();
+      return out;
+    }
+    out.emplace_back(g_value_get_double(x), g_value_get_double(y));
+  }
+  return out;
+}
+
+// The pose in a `mouth` ROI meta's `chmm/mouth` structure, if found, and its face outline (empty
+// if it has none).
+static bool gst_poisson_blend_read_meta(GstBuffer* buffer, chmm::MouthObservation* obs,
+                                        std::vector<cv::Point2d>* outline) {
   gpointer iter = nullptr;
   GstMeta* meta;
   const GQuark mouth = g_quark_from_static_string("mouth");
@@ -728,6 +840,7 @@ static bool gst_poisson_blend_read_meta(GstBuffer* buffer, chmm::MouthObservatio
         !gst_structure_get_double(s, "scale", &obs->scale) || !(obs->scale > 0.0)) {
       return false;
     }
+    *outline = gst_poisson_blend_read_outline(s);
     return true;
   }
   return false;
@@ -795,24 +908,118 @@ static cv::Mat gst_poisson_blend_mouth_and_mask(GstPoissonBlendState* st, GstVid
                  static_cast<size_t>(mouth_stride));
 }
 
-// The solver for `mask` (w x h bytes): the kept one if it was built for the same mask.
+// FNV-1a over a mask's bytes and size.
+static uint64_t gst_poisson_blend_mask_hash(const std::vector<uint8_t>& mask, int w, int h) {
+  uint64_t hash = 14695981039346656037ull;
+  auto add = [&](uint8_t b) { hash = (hash ^ b) * 1099511628211ull; };
+  for (int v : {w, h}) {
+    for (int i = 0; i < 4; ++i) add(static_cast<uint8_t>(static_cast<uint32_t>(v) >> (8 * i)));
+  }
+  for (uint8_t b : mask) add(b);
+  return hash;
+}
+
+// The solver for `mask` (w x h bytes): a kept one if it was built for the same mask (hash, then
+// the bytes), else a new one, which replaces the one used longest ago when kSolverCacheSize are
+// kept.
 static chmm::PoissonSolver& gst_poisson_blend_solver(GstPoissonBlend* self,
                                                      const std::vector<uint8_t>& mask, int w,
                                                      int h) {
   GstPoissonBlendState* st = self->state;
-  if (!st->solver || st->solver_w != w || st->solver_h != h || st->solver_mask != mask) {
-    const auto t0 = std::chrono::steady_clock::now();
-    st->solver = std::make_unique<chmm::PoissonSolver>(mask.data(), w, h, w);
-    st->solver_mask = mask;
-    st->solver_w = w;
-    st->solver_h = h;
-    ++st->solver_builds;
-    GST_LOG_OBJECT(
-        self, "solver for a %dx%d mask, %d boundary pixels: %.2f ms", w, h,
-        st->solver->BoundaryCount(),
-        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  const uint64_t hash = gst_poisson_blend_mask_hash(mask, w, h);
+  auto& cache = st->solvers;
+  for (size_t i = 0; i < cache.size(); ++i) {
+    GstPoissonBlendSolverEntry& e = cache[i];
+    if (e.hash != hash || e.w != w || e.h != h || e.mask != mask) continue;
+    // The latest used first.
+    std::rotate(cache.begin(), cache.begin() + static_cast<std::ptrdiff_t>(i),
+                cache.begin() + static_cast<std::ptrdiff_t>(i) + 1);
+    return *cache.front().solver;
   }
-  return *st->solver;
+  const auto t0 = std::chrono::steady_clock::now();
+  GstPoissonBlendSolverEntry e;
+  e.solver = std::make_unique<chmm::PoissonSolver>(mask.data(), w, h, w);
+  e.w = w;
+  e.h = h;
+  e.hash = hash;
+  e.mask = mask;
+  ++st->solver_builds;
+  GST_LOG_OBJECT(
+      self, "solver for a %dx%d mask, %d boundary pixels: %.2f ms", w, h, e.solver->BoundaryCount(),
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  if (cache.size() >= kSolverCacheSize) cache.pop_back();
+  cache.insert(cache.begin(), std::move(e));
+  return *cache.front().solver;
+}
+
+// Even-odd rule: is (x, y) inside the closed polygon?
+static bool gst_poisson_blend_inside(const std::vector<cv::Point2d>& poly, double x, double y) {
+  bool in = false;
+  for (size_t i = 0, j = poly.size() - 1; i < poly.size(); j = i++) {
+    const cv::Point2d& a = poly[i];
+    const cv::Point2d& b = poly[j];
+    if ((a.y > y) != (b.y > y) && x < (b.x - a.x) * (y - a.y) / (b.y - a.y) + a.x) in = !in;
+  }
+  return in;
+}
+
+// The background face region for placement `place` under `m` (mouth-frame pixel -> frame point),
+// as a polygon in mouth-frame pixels (*patch, whole pixels) and the same polygon in the frame
+// (*frame): the outline moved along the rays from its centroid, in by `inset` face units at the
+// sides and the top and out by `chin` face units straight down (the face's down: mouth-frame
+// pixels are upright), blended between the two by the ray's direction (chmm::JawCandidates'
+// mask is made the same way). Each vertex is rounded to whole mouth-frame pixels, and keeps its
+// last rounding (st->outline_q) while within kOutlineHysteresis of it.
+static void gst_poisson_blend_face_region(GstPoissonBlendState* st,
+                                          const GstPoissonBlendPlace& place, const cv::Matx23d& m,
+                                          double inset, double chin,
+                                          std::vector<cv::Point2d>* patch,
+                                          std::vector<cv::Point2d>* frame) {
+  cv::Matx23d inv;
+  cv::invertAffineTransform(m, inv);
+  const size_t n = place.outline.size();
+  std::vector<cv::Point2d> p(n);
+  cv::Point2d c(0.0, 0.0);
+  for (size_t i = 0; i < n; ++i) {
+    const cv::Point2d& q = place.outline[i];
+    p[i] = {inv(0, 0) * q.x + inv(0, 1) * q.y + inv(0, 2),
+            inv(1, 0) * q.x + inv(1, 1) * q.y + inv(1, 2)};
+    c += p[i];
+  }
+  c *= 1.0 / static_cast<double>(n);
+  // Mouth-frame pixels per face unit.
+  const double units = place.scale / std::hypot(m(0, 0), m(1, 0));
+  const double down = chin * units, in = inset * units;
+  if (st->outline_q.size() != n) st->outline_q.assign(n, cv::Point2d(1e300, 1e300));
+  patch->resize(n);
+  frame->resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    const cv::Point2d d = p[i] - c;
+    const double r = std::hypot(d.x, d.y);
+    cv::Point2d moved = p[i];
+    if (r > 1e-9) {
+      const double ny = d.y / r;  // 1 straight down
+      const double shift = ny > 0 ? down * ny * ny - in * (1 - ny * ny) : -in;
+      moved = c + d * std::max(0.0, (r + shift) / r);
+    }
+    cv::Point2d& q = st->outline_q[i];
+    if (std::abs(moved.x - q.x) > kOutlineHysteresis) q.x = std::round(moved.x);
+    if (std::abs(moved.y - q.y) > kOutlineHysteresis) q.y = std::round(moved.y);
+    (*patch)[i] = q;
+    (*frame)[i] = {m(0, 0) * q.x + m(0, 1) * q.y + m(0, 2),
+                   m(1, 0) * q.x + m(1, 1) * q.y + m(1, 2)};
+  }
+}
+
+// Clears the pixels of `mask` (w x h, at (x0, y0) in the polygon's coordinates) outside `poly`.
+static void gst_poisson_blend_clip(uint8_t* mask, int w, int h, size_t stride, int x0, int y0,
+                                   const std::vector<cv::Point2d>& poly) {
+  for (int y = 0; y < h; ++y) {
+    uint8_t* row = mask + static_cast<size_t>(y) * stride;
+    for (int x = 0; x < w; ++x) {
+      if (row[x] && !gst_poisson_blend_inside(poly, x0 + x, y0 + y)) row[x] = 0;
+    }
+  }
 }
 
 // The box of frame pixels around the image of the w x h rectangle of pixels under `m` (pixel
@@ -839,7 +1046,8 @@ static bool gst_poisson_blend_box(const cv::Matx23d& m, int w, int h, int fw, in
 // solve-in=frame: the mouth and its mask warped into a box of the frame and cloned there, exact
 // (Eq. 7 on the frame's pixels), one solver for each distinct warped mask.
 static bool gst_poisson_blend_blend_in_frame(GstPoissonBlend* self, GstVideoFrame* frame,
-                                             const cv::Mat& src, const cv::Matx23d& m) {
+                                             const cv::Mat& src, const cv::Matx23d& m,
+                                             const std::vector<cv::Point2d>& face) {
   GstPoissonBlendState* st = self->state;
   const int mw = src.cols, mh = src.rows;
   const int fw = GST_VIDEO_FRAME_WIDTH(frame), fh = GST_VIDEO_FRAME_HEIGHT(frame);
@@ -856,6 +1064,7 @@ static bool gst_poisson_blend_blend_in_frame(GstPoissonBlend* self, GstVideoFram
   const cv::Mat crop_mask(mh, mw, CV_8UC1, st->crop_mask.data());
   cv::Mat mask(ph, pw, CV_8UC1, st->mask.data());
   cv::warpAffine(crop_mask, mask, mp, mask.size(), cv::INTER_NEAREST, cv::BORDER_CONSTANT);
+  if (!face.empty()) gst_poisson_blend_clip(st->mask.data(), pw, ph, pw, px, py, face);
 
   chmm::PoissonSolver& solver = gst_poisson_blend_solver(self, st->mask, pw, ph);
   if (solver.InsideCount() == 0) return true;
@@ -875,7 +1084,8 @@ static bool gst_poisson_blend_blend_in_frame(GstPoissonBlend* self, GstVideoFram
 // warped back and written where the warped mask is at least one half. Floats between the warps,
 // so that the result is rounded once.
 static bool gst_poisson_blend_blend_in_patch(GstPoissonBlend* self, GstVideoFrame* frame,
-                                             const cv::Mat& src, const cv::Matx23d& m) {
+                                             const cv::Mat& src, const cv::Matx23d& m,
+                                             const std::vector<cv::Point2d>& face) {
   GstPoissonBlendState* st = self->state;
   const int mw = src.cols, mh = src.rows;
   const int fw = GST_VIDEO_FRAME_WIDTH(frame), fh = GST_VIDEO_FRAME_HEIGHT(frame);
@@ -898,6 +1108,11 @@ static bool gst_poisson_blend_blend_in_patch(GstPoissonBlend* self, GstVideoFram
   cv::Mat(mh, mw, CV_8UC1, st->crop_mask.data()).copyTo(st->canvas_mask(cv::Rect(1, 1, mw, mh)));
   cv::warpAffine(st->canvas_mask, st->box_mask, mb, box.size(), cv::INTER_LINEAR,
                  cv::BORDER_CONSTANT);
+  // Only inside the face region: the bilinear mask reaches a little past the clipped one.
+  if (!face.empty()) {
+    gst_poisson_blend_clip(st->box_mask.data, box.width, box.height, st->box_mask.step, box.x,
+                           box.y, face);
+  }
   int x0 = box.width, y0 = box.height, x1 = -1, y1 = -1;
   for (int y = 0; y < box.height; ++y) {
     const uint8_t* row = st->box_mask.ptr<uint8_t>(y);
@@ -975,16 +1190,29 @@ static bool gst_poisson_blend_blend_in_patch(GstPoissonBlend* self, GstVideoFram
 }
 
 // Blends the held mouth into `frame` (writable, mapped) at `m` (mouth-frame pixel -> frame point),
-// solving where `solve_in` says. Returns false (frame untouched) when the warped mask does not lie
-// strictly inside the frame.
+// solving where s.solve_in says, inside the face of `place` when it has one and s.clip_to_face.
+// Returns false (frame untouched) when the warped mask does not lie strictly inside the frame.
 static bool gst_poisson_blend_blend(GstPoissonBlend* self, GstVideoFrame* frame,
-                                    GstVideoFrame* mouth, const cv::Matx23d& m, int margin,
-                                    GstPoissonBlendSolveIn solve_in) {
+                                    GstVideoFrame* mouth, const cv::Matx23d& m,
+                                    const GstPoissonBlendSettings& s,
+                                    const GstPoissonBlendPlace* place) {
+  GstPoissonBlendState* st = self->state;
   const auto t0 = std::chrono::steady_clock::now();
-  const cv::Mat src = gst_poisson_blend_mouth_and_mask(self->state, mouth, margin);
-  const bool in_patch = solve_in == GST_POISSON_BLEND_SOLVE_IN_PATCH;
-  const bool placed = in_patch ? gst_poisson_blend_blend_in_patch(self, frame, src, m)
-                               : gst_poisson_blend_blend_in_frame(self, frame, src, m);
+  const cv::Mat src = gst_poisson_blend_mouth_and_mask(st, mouth, s.margin);
+  std::vector<cv::Point2d> face_patch, face_frame;
+  if (s.clip_to_face && place && !place->outline.empty()) {
+    gst_poisson_blend_face_region(st, *place, m, s.face_inset, s.chin_margin, &face_patch,
+                                  &face_frame);
+    const auto before = std::count(st->crop_mask.begin(), st->crop_mask.end(), 255);
+    gst_poisson_blend_clip(st->crop_mask.data(), src.cols, src.rows, src.cols, 0, 0, face_patch);
+    GST_LOG_OBJECT(
+        self, "the face clips %d of the mask's %d pixels",
+        static_cast<int>(before - std::count(st->crop_mask.begin(), st->crop_mask.end(), 255)),
+        static_cast<int>(before));
+  }
+  const bool in_patch = s.solve_in == GST_POISSON_BLEND_SOLVE_IN_PATCH;
+  const bool placed = in_patch ? gst_poisson_blend_blend_in_patch(self, frame, src, m, face_frame)
+                               : gst_poisson_blend_blend_in_frame(self, frame, src, m, face_frame);
   GST_LOG_OBJECT(
       self, "blend in the %s: %.3f ms", in_patch ? "patch" : "frame",
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
@@ -1097,9 +1325,11 @@ static GstFlowReturn gst_poisson_blend_output(GstPoissonBlend* self, GstBuffer* 
                       s.y + 0.5 * s.scale - 0.5);
     } else {
       chmm::MouthObservation obs;
-      if (gst_poisson_blend_read_meta(bg, &obs)) {
+      std::vector<cv::Point2d> outline;
+      if (gst_poisson_blend_read_meta(bg, &obs, &outline)) {
         const cv::Rect rect = gst_poisson_blend_mouth_rect(st->mouth, mw, mh);
-        st->last_place = GstPoissonBlendPlace{gst_poisson_blend_pose_map(obs, rect)};
+        st->last_place = GstPoissonBlendPlace{gst_poisson_blend_pose_map(obs, rect),
+                                              std::move(outline), obs.scale};
       }
       if (st->last_place) m = st->last_place->m;
     }
@@ -1122,7 +1352,9 @@ static GstFlowReturn gst_poisson_blend_output(GstPoissonBlend* self, GstBuffer* 
     std::string what;
     bool placed = true;
     try {
-      placed = gst_poisson_blend_blend(self, &frame, &mouth, *m, s.margin, s.solve_in);
+      const bool auto_place = s.placement == GST_POISSON_BLEND_PLACEMENT_AUTO;
+      placed = gst_poisson_blend_blend(self, &frame, &mouth, *m, s,
+                                       auto_place && st->last_place ? &*st->last_place : nullptr);
     } catch (const std::exception& e) {
       what = e.what();
     }

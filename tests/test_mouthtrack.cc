@@ -144,6 +144,7 @@ struct Roi {
   guint x = 0, y = 0, w = 0, h = 0;
   double cx = 0, cy = 0, angle = 0, scale = 0, width = 0, opening = 0;
   gboolean held = FALSE, found = FALSE;
+  std::vector<double> outline;  // face-outline: x0, y0, x1, y1, ...
 };
 
 Roi ReadRoi(GstBuffer* buf) {
@@ -162,6 +163,15 @@ Roi ReadRoi(GstBuffer* buf) {
                                 G_TYPE_DOUBLE, &r.opening, "held", G_TYPE_BOOLEAN, &r.held, "found",
                                 G_TYPE_BOOLEAN, &r.found, nullptr))
       << gst_structure_to_string(s);
+  const GValue* outline = gst_structure_get_value(s, "face-outline");
+  EXPECT_TRUE(outline && GST_VALUE_HOLDS_ARRAY(outline)) << gst_structure_to_string(s);
+  if (outline && GST_VALUE_HOLDS_ARRAY(outline)) {
+    for (guint i = 0; i < gst_value_array_get_size(outline); i++) {
+      const GValue* v = gst_value_array_get_value(outline, i);
+      EXPECT_TRUE(G_VALUE_HOLDS_DOUBLE(v)) << "face-outline value " << i;
+      if (G_VALUE_HOLDS_DOUBLE(v)) r.outline.push_back(g_value_get_double(v));
+    }
+  }
   // Only one mouth a frame.
   int n = 0;
   gpointer state = nullptr;
@@ -185,6 +195,11 @@ void ExpectRoiIs(const Roi& r, const chmm::MouthObservation& o) {
   EXPECT_EQ(r.opening, o.opening);
   EXPECT_EQ(r.held != 0, o.held);
   EXPECT_EQ(r.found != 0, o.found);
+  // The face below the nose: jaw landmarks 2..14, then nostrils 35..31 (ExtractJawPatch's order).
+  std::vector<double> outline;
+  for (int i = 2; i <= 14; i++) outline.insert(outline.end(), {o.jaw[i].x, o.jaw[i].y});
+  for (int i = 4; i >= 0; i--) outline.insert(outline.end(), {o.nostrils[i].x, o.nostrils[i].y});
+  EXPECT_EQ(r.outline, outline);
 }
 
 class MouthTrackTest : public chmm::test::GstTest {
@@ -498,6 +513,9 @@ TEST_F(MouthTrackTest, ShortDropoutsAreHeld) {
       EXPECT_FALSE(dropout[i].found);
       EXPECT_EQ(dropout[i].cx, faces.back().cx);
       EXPECT_EQ(dropout[i].x, faces.back().x);
+      // The last face's outline goes with its pose.
+      EXPECT_EQ(dropout[i].outline.size(), 36u);
+      EXPECT_EQ(dropout[i].outline, faces.back().outline);
     } else {
       EXPECT_FALSE(dropout[i].present);
     }

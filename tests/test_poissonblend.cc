@@ -728,6 +728,181 @@ TEST_F(PoissonBlendSolveInTest, SolvingInThePatchIsCloseToSolvingInTheFrame) {
   EXPECT_LE(max, 16.0);
 }
 
+// clip-to-face: the background meta's `face-outline` (frame points) cuts the smooth mouth's mask.
+// Sets it on b's `mouth` meta.
+void SetFaceOutline(GstBuffer* b, const std::vector<double>& xy) {
+  GstVideoRegionOfInterestMeta* meta = gst_buffer_get_video_region_of_interest_meta(b);
+  ASSERT_TRUE(meta);
+  GstStructure* s = gst_video_region_of_interest_meta_get_param(meta, "chmm/mouth");
+  ASSERT_TRUE(s);
+  GValue array = G_VALUE_INIT, v = G_VALUE_INIT;
+  gst_value_array_init(&array, static_cast<guint>(xy.size()));
+  g_value_init(&v, G_TYPE_DOUBLE);
+  for (double d : xy) {
+    g_value_set_double(&v, d);
+    gst_value_array_append_value(&array, &v);
+  }
+  g_value_unset(&v);
+  gst_structure_take_value(s, "face-outline", &array);
+}
+
+// Frame point of mouth-frame pixel (u, v) under pose p (the pose map).
+std::pair<double, double> SmoothForward(const SmoothPose& p, double u, double v) {
+  const double cs = std::cos(p.angle), sn = std::sin(p.angle);
+  const double du = u - (kSmoothW - 1) / 2.0, dv = v - (kSmoothH - 1) / 2.0;
+  return {p.cx + p.k * (cs * du - sn * dv), p.cy + p.k * (sn * du + cs * dv)};
+}
+
+// The rectangle u0 <= u <= u1, v0 <= v <= v1 of mouth-frame pixels as a face outline in the frame.
+std::vector<double> PatchRect(const SmoothPose& p, double u0, double v0, double u1, double v1) {
+  std::vector<double> xy;
+  for (auto [u, v] : {std::make_pair(u0, v0), {u1, v0}, {u1, v1}, {u0, v1}}) {
+    const auto [x, y] = SmoothForward(p, u, v);
+    xy.insert(xy.end(), {x, y});
+  }
+  return xy;
+}
+
+// The pose of these tests: one frame pixel a mouth pixel, mouth-frame pixel (u, v) on frame pixel
+// (u + 169, v + 133), so that whole mouth-frame pixels are whole frame pixels.
+constexpr SmoothPose kSquarePose = {180.5, 140.5, 0.0, 1.0};
+// The cut: face region x <= 181 (u <= 12), through the middle of the mask (u 2 .. 21).
+constexpr int kCutX = 181;
+
+TEST(PoissonBlendPlugin, ClipsToTheFaceByDefault) {
+  GstPtr<GstElement> el(gst_element_factory_make("poissonblend", nullptr));
+  ASSERT_TRUE(el);
+  gboolean clip = FALSE;
+  gdouble inset = 0.0, chin = 0.0;
+  g_object_get(el.get(), "clip-to-face", &clip, "face-inset", &inset, "chin-margin", &chin,
+               nullptr);
+  EXPECT_TRUE(clip);
+  EXPECT_DOUBLE_EQ(inset, 0.06);
+  EXPECT_DOUBLE_EQ(chin, 0.4);
+}
+
+class PoissonBlendFaceTest : public PoissonBlendSolveInTest {
+ protected:
+  // n frames of the smooth mouth at pose(i) with face outline(i) (none if empty).
+  SolveRun RunFace(std::vector<std::pair<const char*, const char*>> props, int n,
+                   const std::function<SmoothPose(int)>& pose,
+                   const std::function<std::vector<double>(int)>& outline) {
+    mouth_.reset();
+    bg_.reset();
+    Start(props, "video/x-raw, format=RGBA, width=24, height=16, framerate=25/1");
+    SolveRun r;
+    PushMouth(SmoothMouth(0));
+    for (int i = 0; i < n; ++i) {
+      const SmoothPose p = pose(i);
+      GstBuffer* b = Bg(i * 20 * kMs);
+      r.in.push_back(Bytes(b));
+      AddMouthMeta(b, p.cx, p.cy, p.angle, p.k * kSmoothW / 1.4);
+      const std::vector<double> xy = outline(i);
+      if (!xy.empty()) SetFaceOutline(b, xy);
+      PushBg(b);
+      if (i == 0) PushMouth(SmoothMouth(1000 * kMs));
+      GstPtr<GstBuffer> out = Pull();
+      EXPECT_TRUE(out);
+      if (!out) return r;
+      r.out.push_back(Bytes(out.get()));
+    }
+    g_object_get(bg_->element, "solver-builds", &r.builds, nullptr);
+    return r;
+  }
+};
+
+TEST_F(PoissonBlendFaceTest, AFaceThatCutsTheMaskLeavesThePixelsOutsideItUnchanged) {
+  auto pose = [](int) { return kSquarePose; };
+  // x 150 .. 181, y 120 .. 170: the mask's right half lies outside.
+  auto cut = [](int) { return std::vector<double>{150, 120, kCutX, 120, kCutX, 170, 150, 170}; };
+  const std::vector<std::pair<const char*, const char*>> exact = {{"face-inset", "0"},
+                                                                  {"chin-margin", "0"}};
+  for (const char* solve_in : {"patch", "frame"}) {
+    SCOPED_TRACE(solve_in);
+    std::vector<std::pair<const char*, const char*>> props = exact;
+    props.emplace_back("solve-in", solve_in);
+    const SolveRun clipped = RunFace(props, 3, pose, cut);
+    props.emplace_back("clip-to-face", "false");
+    const SolveRun whole = RunFace(props, 3, pose, cut);
+    ASSERT_EQ(clipped.out.size(), 3u);
+    ASSERT_EQ(whole.out.size(), 3u);
+    for (int i = 0; i < 3; ++i) {
+      const Changed c = Diff(clipped.in[i], clipped.out[i]);
+      const Changed w = Diff(whole.in[i], whole.out[i]);
+      // Outside the face, the background bit for bit; inside it, the mouth.
+      EXPECT_GT(c.count, 60) << "frame " << i;
+      EXPECT_LE(c.x1, kCutX) << "frame " << i;
+      // Without the clip the mask's right half changes too.
+      int outside = 0;
+      for (auto [x, y] : w.pixels) outside += x > kCutX;
+      EXPECT_GT(outside, 60) << "frame " << i;
+      EXPECT_GT(w.count, c.count + 60) << "frame " << i;
+    }
+    // One face, one clipped mask.
+    EXPECT_EQ(clipped.builds, 1u);
+  }
+  // face-inset moves the side in: fewer pixels change. chin-margin moves the bottom out: a face
+  // whose chin (a vertex below the outline's centroid) cuts the mask lets more of it through.
+  auto count = [&](std::vector<std::pair<const char*, const char*>> props,
+                   const std::function<std::vector<double>(int)>& outline) {
+    const SolveRun r = RunFace(props, 1, pose, outline);
+    EXPECT_EQ(r.out.size(), 1u);
+    return r.out.empty() ? 0 : Diff(r.in[0], r.out[0]).count;
+  };
+  const int plain = count(exact, cut);
+  EXPECT_LT(count({{"face-inset", "0.3"}, {"chin-margin", "0"}}, cut), plain - 20);
+  auto chin = [](int) {
+    return std::vector<double>{140, 100, 220, 100, 220, 140, 180, 140, 140, 140};
+  };
+  const int high = count(exact, chin);
+  EXPECT_GT(high, 0);
+  EXPECT_GT(count({{"face-inset", "0"}, {"chin-margin", "0.25"}}, chin), high + 20);
+}
+
+TEST_F(PoissonBlendFaceTest, AFaceCoveringTheMaskBuildsOneSolverAndChangesNothing) {
+  // The moving, turning, scaling pose of the solve-in tests, under a face far larger than the mask.
+  auto cover = [](int i) { return PatchRect(SmoothPoseOf(i), -20, -20, 44, 36); };
+  const SolveRun face = RunFace({}, kSmoothFrames, SmoothPoseOf, cover);
+  const SolveRun none =
+      RunFace({}, kSmoothFrames, SmoothPoseOf, [](int) { return std::vector<double>(); });
+  ASSERT_EQ(face.out.size(), static_cast<size_t>(kSmoothFrames));
+  ASSERT_EQ(none.out.size(), static_cast<size_t>(kSmoothFrames));
+  EXPECT_EQ(face.builds, 1u);
+  for (int i = 0; i < kSmoothFrames; ++i) EXPECT_TRUE(face.out[i] == none.out[i]) << "frame " << i;
+}
+
+TEST_F(PoissonBlendFaceTest, ACuttingFaceBuildsASolverForEachDistinctCut) {
+  const std::vector<std::pair<const char*, const char*>> exact = {{"face-inset", "0"},
+                                                                  {"chin-margin", "0"}};
+  // A cut at u = 12 that moves with the head: its mask stays, one solver.
+  const SolveRun moving = RunFace(exact, kSmoothFrames, SmoothPoseOf, [](int i) {
+    return PatchRect(SmoothPoseOf(i), -20, -20, 12, 36);
+  });
+  ASSERT_EQ(moving.out.size(), static_cast<size_t>(kSmoothFrames));
+  EXPECT_EQ(moving.builds, 1u);
+  // Cuts at u = 12 and u = 8 in turn: two masks, each solver built once and reused.
+  const SolveRun turns = RunFace(exact, kSmoothFrames, SmoothPoseOf, [](int i) {
+    return PatchRect(SmoothPoseOf(i), -20, -20, i % 2 ? 8 : 12, 36);
+  });
+  ASSERT_EQ(turns.out.size(), static_cast<size_t>(kSmoothFrames));
+  EXPECT_EQ(turns.builds, 2u);
+  for (int i = 0; i < kSmoothFrames; ++i) {
+    // The same cut, the same solver, the same output.
+    if (i % 2 == 0) {
+      EXPECT_TRUE(turns.out[i] == moving.out[i]) << "frame " << i;
+    }
+    // Nothing right of the cut changes: every changed pixel maps back to its left.
+    const Changed c = Diff(turns.in[i], turns.out[i]);
+    ASSERT_GT(c.count, 0) << "frame " << i;
+    const SmoothPose p = SmoothPoseOf(i);
+    for (auto [x, y] : c.pixels) {
+      const auto [u, v] = SmoothBack(p, x, y);
+      (void)v;
+      EXPECT_LE(u, (i % 2 ? 8 : 12) + 1e-6) << "frame " << i << " pixel " << x << "," << y;
+    }
+  }
+}
+
 // Backgrounds of one grey level each, Fill(i), with a `mouth` meta at x = MetaX(i).
 uint8_t Fill(int i) { return static_cast<uint8_t>(40 + 20 * i); }
 double MetaX(int i) { return 60.0 + 40.0 * i; }
