@@ -12,7 +12,7 @@ PACKAGES=(
   libeigen3-dev libgtest-dev libbenchmark-dev libopencv-dev opencv-data libdlib-dev libdlib-data
   libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev gstreamer1.0-tools
   gstreamer1.0-plugins-base gstreamer1.0-plugins-good gstreamer1.0-plugins-bad
-  gstreamer1.0-plugins-ugly gstreamer1.0-libav
+  gstreamer1.0-plugins-ugly gstreamer1.0-libav gstreamer1.0-plugins-base-apps
 )
 BUILD=build
 
@@ -50,23 +50,48 @@ demo() {
     echo "quickstart: GRID folder '$grid' not found: give it as ./quickstart.sh demo DIR or set CHMM_GRID_DIR" >&2
     exit 1
   fi
-  local id media out
-  if [ -f "$grid/splits/test.txt" ]; then
-    id=$(grep -m1 -E '^[a-z0-9]+$' "$grid/splits/test.txt")
-  else
-    id=$(ls "$grid/s1" | sed -n 's/\.mpg$//p' | head -n1)
-  fi
-  if [ -f "$grid/video/$id.mkv" ]; then media="$grid/video/$id.mkv"; else media="$grid/s1/$id.mpg"; fi
   mkdir -p out
-  out="out/$id.htk"
-  say "MFCC_E_D_A features of GRID sentence $id"
-  "$BUILD/tools/chmm-features" "$media" "$out"
-  say "the same sentence through the mfccextract element"
-  GST_PLUGIN_PATH="$PWD/$BUILD/plugins" gst-launch-1.0 -q filesrc location="$media" ! decodebin3 ! \
-    audioconvert ! audioresample ! mfccextract ! filesink location="out/$id.f32"
-  echo "out/$id.f32: $(( $(stat -c %s "out/$id.f32") / (39 * 4) )) frames of 39 floats from mfccextract"
-  echo "Features made from the GRID corpus (Cooke et al. 2006, CC BY 4.0, doi:10.5281/zenodo.3625687)."
-  echo "$PWD/$out"
+  # The sentence lists: the shared layout's splits/. GRID's official layout (s1/<id>.mpg) has
+  # none, and chmm-train's --list is then only a file name, so the demo makes a split of the sorted
+  # ids: every 20th for test, the ones 10 after them for validation, the rest for training.
+  local train val test
+  if [ -f "$grid/splits/test.txt" ]; then
+    train="$grid/splits/train.txt" val="$grid/splits/val.txt" test="$grid/splits/test.txt"
+  elif [ -d "$grid/s1" ]; then
+    ls "$grid/s1" | sed -n 's/\.mpg$//p' | sort >out/grid-s1-ids.txt
+    awk 'NR % 20 == 1' out/grid-s1-ids.txt >out/grid-s1-test.txt
+    awk 'NR % 20 == 11' out/grid-s1-ids.txt >out/grid-s1-val.txt
+    awk 'NR % 20 != 1 && NR % 20 != 11' out/grid-s1-ids.txt >out/grid-s1-train.txt
+    train="$PWD/out/grid-s1-train.txt" val="$PWD/out/grid-s1-val.txt" test="$PWD/out/grid-s1-test.txt"
+  else
+    echo "quickstart: '$grid' is not a GRID folder (neither splits/test.txt nor s1/)" >&2
+    exit 1
+  fi
+  # The model bundle: $CHMM_BUNDLE if set, else out/grid-s1.bundle, trained once.
+  local bundle="${CHMM_BUNDLE:-out/grid-s1.bundle}"
+  if [ -n "${CHMM_BUNDLE:-}" ]; then
+    [ -d "$bundle" ] || { echo "quickstart: CHMM_BUNDLE='$bundle' is not a bundle folder" >&2; exit 1; }
+  elif [ ! -d "$bundle" ]; then
+    say "training $bundle on GRID's training split: about 10 minutes on 2 cores the first time (CHMM_BUNDLE=DIR uses a bundle you have)"
+    "$BUILD/tools/chmm-train" --data "$grid" --list "$train" --val "$val" --out "$bundle" \
+      --cache out/grid-s1.cache
+  fi
+  # The speech of the first test sentence onto the face of the second.
+  local ids a b media_a media_b mp4
+  mapfile -t ids < <(grep -m2 -E '^[a-z0-9]+$' "$test")
+  a=${ids[0]} b=${ids[1]}
+  if [ -f "$grid/video/$a.mkv" ]; then
+    media_a="$grid/video/$a.mkv" media_b="$grid/video/$b.mkv"
+  else
+    media_a="$grid/s1/$a.mpg" media_b="$grid/s1/$b.mpg"
+  fi
+  mp4="out/$a-on-$b.mp4"
+  say "the speech of GRID sentence $a animated onto the face of sentence $b"
+  GST_PLUGIN_PATH="$PWD/$BUILD/plugins" pipelines/animate.sh --audio "$media_a" \
+    --background "$media_b" --bundle "$bundle" --out "$mp4"
+  echo "$mp4: $b's video with its mouth animated from $a's speech by $bundle, with $a's sound"
+  echo "Attribution (the MP4's copyright tag): $(head -n1 "$bundle/ATTRIBUTION.txt")"
+  echo "$PWD/$mp4"
 }
 
 run_tests() {

@@ -127,3 +127,16 @@ for group in ("single_modality", "systems"):
               f"{ll[0]:.2f} -> {ll[-1]:.2f} ({len(ll)}) | {'yes' if mono else 'NO'} |")
 PY
 fi
+
+# animate.sh end to end against a plain decode + x264 of its background (opt-in: about 10 minutes
+# with the 34 s clip; CHMM_BENCH_LONG_REPS=0 leaves that out). Needs a bundle: $CHMM_BENCH_BUNDLE,
+# else out/grid-s1.bundle (./quickstart.sh demo trains it).
+if [ "${CHMM_BENCH_ANIMATE:-0}" = 1 ] && [ -f "$BUILD/plugins/libgstchmm.so" ]; then
+  bundle="${CHMM_BENCH_BUNDLE:-out/grid-s1.bundle}"
+  if [ -d "$bundle" ]; then
+    echo
+    bench/animate-bench.sh "$bundle" "$BUILD" "$REPS"
+  else
+    echo "bench/run.sh: no bundle at $bundle for the animate.sh benchmark (set CHMM_BENCH_BUNDLE)" >&2
+  fi
+fi

@@ -151,3 +151,19 @@ exe = executable('test-chmm-eval', files('test_chmm_eval.cc'),
 test('chmm_eval', exe, env : base_env, protocol : 'gtest', timeout : 600,
   depends : [chmm_train, chmm_eval, chmm_convert, chmm_features])
 
+# pipelines/animate.sh end to end on a small bundle trained from GRID in the suite's set-up: the
+# script runs gst-launch-1.0 with the system's plugins and this build's (GST_PLUGIN_PATH), and the
+# test reads the MP4s back through the same registry (a private one).
+gstpbutils_dep = dependency('gstreamer-pbutils-1.0', version : gst_req, required : get_option('tests'))
+animate_env = environment()
+animate_env.set('CHMM_SOURCE_DIR', meson.project_source_root())
+animate_env.set('CHMM_DEFAULT_GRID_DIR', default_grid_dir)
+animate_env.set('GST_PLUGIN_PATH', plugin_build_dir)
+animate_env.set('GST_PLUGIN_PATH_1_0', plugin_build_dir)
+animate_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-animate.bin')
+exe = executable('test-animate', files('test_animate.cc'),
+  dependencies : [gst_test_dep, gstapp_dep, gstaudio_dep, gstvideo_dep, gstpbutils_dep, test_util_dep],
+  cpp_args : ['-DCHMM_TRAIN_EXE="' + chmm_train.full_path() + '"',
+              '-DCHMM_ANIMATE_SH="' + meson.project_source_root() / 'pipelines' / 'animate.sh' + '"'])
+test('animate', exe, env : animate_env, protocol : 'gtest', timeout : 900,
+  depends : [chmm_train, chmm_plugin])
