@@ -75,4 +75,17 @@ class GstTest : public ::testing::Test {
   GstPtr<GstBus> bus_;
 };
 
+// The factory's plugin is the `chmm` plugin of this build (build_dir), not an installed one.
+inline void ExpectFromBuildPlugin(GstElementFactory* factory, const char* build_dir) {
+  GstPtr<GstPlugin> plugin(gst_plugin_feature_get_plugin(GST_PLUGIN_FEATURE(factory)));
+  ASSERT_TRUE(plugin);
+  EXPECT_STREQ(gst_plugin_get_name(plugin.get()), "chmm");
+  gchar* file = g_canonicalize_filename(gst_plugin_get_filename(plugin.get()), nullptr);
+  gchar* dir = g_canonicalize_filename(build_dir, nullptr);
+  EXPECT_EQ(std::string(file).rfind(std::string(dir) + G_DIR_SEPARATOR_S, 0), 0u)
+      << file << " is not in the build's plugin dir " << dir;
+  g_free(file);
+  g_free(dir);
+}
+
 }  // namespace chmm::test

@@ -431,14 +431,7 @@ std::vector<std::string> NonSilence(const std::vector<Unit>& units) {
 TEST(ChmmConvertPlugin, ComesFromTheBuildDirWithItsDefaults) {
   GstPtr<GstElementFactory> factory(gst_element_factory_find("chmmconvert"));
   ASSERT_TRUE(factory);
-  GstPtr<GstPlugin> plugin(gst_plugin_feature_get_plugin(GST_PLUGIN_FEATURE(factory.get())));
-  ASSERT_TRUE(plugin);
-  EXPECT_STREQ(gst_plugin_get_name(plugin.get()), "chmm");
-  gchar* file = g_canonicalize_filename(gst_plugin_get_filename(plugin.get()), nullptr);
-  gchar* dir = g_canonicalize_filename(CHMM_PLUGIN_BUILD_DIR, nullptr);
-  EXPECT_EQ(std::string(file).rfind(std::string(dir) + G_DIR_SEPARATOR_S, 0), 0u) << file;
-  g_free(file);
-  g_free(dir);
+  chmm::test::ExpectFromBuildPlugin(factory.get(), CHMM_PLUGIN_BUILD_DIR);
 
   GstPtr<GstElement> el(gst_element_factory_create(factory.get(), nullptr));
   ASSERT_TRUE(el);

@@ -161,14 +161,7 @@ GParamSpec* Spec(gpointer object, const char* name) {
 TEST(ChmmTalkingHeadElement, ComesFromTheBuildsPlugin) {
   GstPtr<GstElementFactory> factory(gst_element_factory_find("chmmtalkinghead"));
   ASSERT_TRUE(factory);
-  GstPtr<GstPlugin> plugin(gst_plugin_feature_get_plugin(GST_PLUGIN_FEATURE(factory.get())));
-  ASSERT_TRUE(plugin);
-  EXPECT_STREQ(gst_plugin_get_name(plugin.get()), "chmm");
-  gchar* file = g_canonicalize_filename(gst_plugin_get_filename(plugin.get()), nullptr);
-  gchar* dir = g_canonicalize_filename(CHMM_PLUGIN_BUILD_DIR, nullptr);
-  EXPECT_TRUE(g_str_has_prefix(file, dir)) << file << " is not in the build's plugin dir " << dir;
-  g_free(file);
-  g_free(dir);
+  chmm::test::ExpectFromBuildPlugin(factory.get(), CHMM_PLUGIN_BUILD_DIR);
   EXPECT_NE(std::string(gst_element_factory_get_metadata(factory.get(), GST_ELEMENT_METADATA_KLASS))
                 .find("Bin"),
             std::string::npos);

@@ -273,15 +273,7 @@ TEST(MouthTrackPlugin, ComesFromTheBuildDir) {
   GstPtr<GstElementFactory> factory(gst_element_factory_find("mouthtrack"));
   ASSERT_TRUE(factory) << "mouthtrack not found; GST_PLUGIN_PATH_1_0="
                        << (g_getenv("GST_PLUGIN_PATH_1_0") ? g_getenv("GST_PLUGIN_PATH_1_0") : "");
-  GstPtr<GstPlugin> plugin(gst_plugin_feature_get_plugin(GST_PLUGIN_FEATURE(factory.get())));
-  ASSERT_TRUE(plugin);
-  EXPECT_STREQ(gst_plugin_get_name(plugin.get()), "chmm");
-  gchar* file = g_canonicalize_filename(gst_plugin_get_filename(plugin.get()), nullptr);
-  gchar* dir = g_canonicalize_filename(CHMM_PLUGIN_BUILD_DIR, nullptr);
-  EXPECT_EQ(std::string(file).rfind(std::string(dir) + G_DIR_SEPARATOR_S, 0), 0u)
-      << file << " is not in the build's plugin dir " << dir;
-  g_free(file);
-  g_free(dir);
+  chmm::test::ExpectFromBuildPlugin(factory.get(), CHMM_PLUGIN_BUILD_DIR);
 }
 
 TEST(MouthTrackPlugin, MetadataDefaultsAndFlags) {
