@@ -79,6 +79,9 @@ enum {
   PROP_Y,
   PROP_SCALE,
   PROP_MARGIN,
+  PROP_JAW,
+  PROP_END_WITH,
+  PROP_BACKGROUND_LOOP,
 };
 
 static GstStaticPadTemplate audio_sink_template = GST_STATIC_PAD_TEMPLATE(
@@ -274,6 +277,39 @@ static void gst_chmm_talking_head_class_init(GstChmmTalkingHeadClass* klass) {
           GST_TYPE_POISSON_BLEND, "margin", "Margin",
           "Mouth pixels between the crop's edge and the blending ellipse (poissonblend)"));
 
+  /**
+   * GstChmmTalkingHead:jaw:
+   *
+   * pcamouth's jaw selection (Sec. 6.2): the mouth in a lower face whose opening follows the
+   * audio energy. Off, only the mouth is blended.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_JAW,
+      gst_chmm_talking_head_proxy_spec(GST_TYPE_PCA_MOUTH, "jaw", "Jaw selection",
+                                       "Blend the mouth in the lower face its audio energy selects "
+                                       "(pcamouth)"));
+  /**
+   * GstChmmTalkingHead:end-with:
+   *
+   * poissonblend's end of the output: with the video (`background`, what a player wants) or with
+   * the sound (`mouth`).
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_END_WITH,
+      gst_chmm_talking_head_proxy_spec(GST_TYPE_POISSON_BLEND, "end-with", "End with",
+                                       "Which input ends the output (poissonblend)"));
+  /**
+   * GstChmmTalkingHead:background-loop:
+   *
+   * With #GstChmmTalkingHead:end-with `mouth`, what fills a video shorter than the sound.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_BACKGROUND_LOOP,
+      gst_chmm_talking_head_proxy_spec(GST_TYPE_POISSON_BLEND, "background-loop",
+                                       "Background loop",
+                                       "A video shorter than the sound: none, loop or ping-pong "
+                                       "(poissonblend)"));
+
   gst_element_class_add_static_pad_template(element_class, &audio_sink_template);
   gst_element_class_add_static_pad_template(element_class, &video_sink_template);
   gst_element_class_add_static_pad_template(element_class, &src_template);
@@ -414,6 +450,7 @@ static void gst_chmm_talking_head_set_property(GObject* object, guint prop_id, c
       break;
     case PROP_REFINE:
     case PROP_NOISE:
+    case PROP_JAW:
       gst_chmm_talking_head_forward(self->pcamouth, pspec, value);
       break;
     case PROP_PLACEMENT:
@@ -421,6 +458,8 @@ static void gst_chmm_talking_head_set_property(GObject* object, guint prop_id, c
     case PROP_Y:
     case PROP_SCALE:
     case PROP_MARGIN:
+    case PROP_END_WITH:
+    case PROP_BACKGROUND_LOOP:
       gst_chmm_talking_head_forward(self->blend, pspec, value);
       break;
     default:
@@ -443,6 +482,7 @@ static void gst_chmm_talking_head_get_property(GObject* object, guint prop_id, G
       break;
     case PROP_REFINE:
     case PROP_NOISE:
+    case PROP_JAW:
       child = self->pcamouth;
       break;
     case PROP_PLACEMENT:
@@ -450,6 +490,8 @@ static void gst_chmm_talking_head_get_property(GObject* object, guint prop_id, G
     case PROP_Y:
     case PROP_SCALE:
     case PROP_MARGIN:
+    case PROP_END_WITH:
+    case PROP_BACKGROUND_LOOP:
       child = self->blend;
       break;
     default:

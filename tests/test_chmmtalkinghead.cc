@@ -221,6 +221,9 @@ TEST(ChmmTalkingHeadElement, PropertiesAreTheChildrens) {
       {"y", "poissonblend", "-20"},
       {"scale", "poissonblend", "2.5"},
       {"margin", "poissonblend", "3"},
+      {"jaw", "pcamouth", "false"},
+      {"end-with", "poissonblend", "mouth"},
+      {"background-loop", "poissonblend", "ping-pong"},
   };
   // Defaults and flags first, before anything is set.
   for (const auto& p : proxies) {
