@@ -548,6 +548,7 @@ static bool gst_chmm_convert_load_bundle(GstChmmConvert* self, const std::string
     chmm::BundleLoadOptions parts;
     parts.all_systems = false;
     parts.systems = {system};
+    parts.appearance = false;
     auto bundle = std::make_unique<chmm::Bundle>(chmm::LoadBundle(path, parts));
     st->bigram = bundle->Bigram();
     st->dictionary = bundle->Pronunciations();
@@ -596,12 +597,12 @@ static bool gst_chmm_convert_start(GstChmmConvert* self) {
                       (nullptr));
     return false;
   }
-  if (system->visual_dim != bundle.appearance.FeatureDim()) {
+  if (system->visual_dim != bundle.visual_dim) {
     GST_ELEMENT_ERROR(self, LIBRARY, SETTINGS,
                       ("Bundle %s: system %s predicts %d visual values, the appearance model "
                        "has %d",
                        st->bundle_path.c_str(), s.system.c_str(), system->visual_dim,
-                       bundle.appearance.FeatureDim()),
+                       bundle.visual_dim),
                       (nullptr));
     return false;
   }

@@ -106,8 +106,19 @@ TEST(Bundle, LoadsOnlyWhatIsAskedFor) {
   const Bundle c = LoadBundle(dir, none);
   EXPECT_TRUE(c.systems.empty());
   EXPECT_EQ(c.appearance.FeatureDim(), 9);
+  EXPECT_EQ(c.visual_dim, 9);
   EXPECT_NE(LoadError(dir).find("checksum mismatch"), std::string::npos);
   EXPECT_NE(LoadError(dir).find("recognition.avm"), std::string::npos);
+  // Without the appearance model only its header is read: the dimension, not the eigenmouths.
+  BundleLoadOptions header = none;
+  header.appearance = false;
+  header.systems = {"ph-chmm"};
+  const Bundle d = LoadBundle(dir, header);
+  EXPECT_EQ(d.visual_dim, 9);
+  EXPECT_TRUE(d.appearance.IsEmpty());
+  ASSERT_EQ(d.systems.size(), 1u);
+  Rewrite(dir + "/appearance.app", [](std::string* s) { (*s)[0] = 'X'; });
+  EXPECT_THROW(LoadBundle(dir, header), std::runtime_error);
 }
 
 // The optional files: absent in older bundles (empty fields), carried and checked when present.

@@ -518,6 +518,27 @@ std::string AppearanceModel::Serialize() const {
   return s;
 }
 
+size_t AppearanceModel::HeaderSize() { return kFixedHeader; }
+
+int AppearanceModel::FeatureDimOf(const std::string& head, const std::string& name) {
+  const auto* p = reinterpret_cast<const unsigned char*>(head.data());
+  if (head.size() < sizeof(kMagic) || std::memcmp(p, kMagic, sizeof(kMagic)) != 0) {
+    throw std::runtime_error(name + ": not an appearance model (no CHMMAPP1 magic at the start)");
+  }
+  if (head.size() < kFixedHeader) throw std::runtime_error(name + ": truncated header");
+  if (GetU32(p + 8) != kFormatVersion) {
+    throw std::runtime_error(name + ": format version " + std::to_string(GetU32(p + 8)) +
+                             " is not supported (this build reads " +
+                             std::to_string(kFormatVersion) + ")");
+  }
+  const uint64_t pixels = uint64_t{GetU32(p + 12)} * GetU32(p + 16);
+  const uint32_t num_coeffs = GetU32(p + 20);
+  if (pixels < 1 || pixels > kMaxPixels || num_coeffs < 1 || num_coeffs > pixels) {
+    throw std::runtime_error(name + ": sizes out of range");
+  }
+  return kNumChannels * static_cast<int>(num_coeffs);
+}
+
 AppearanceModel AppearanceModel::Parse(const std::string& bytes, const std::string& name) {
   auto fail = [&name](const std::string& why) { return std::runtime_error(name + ": " + why); };
   const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());

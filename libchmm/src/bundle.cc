@@ -8,6 +8,7 @@
 #include <cinttypes>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <map>
 #include <set>
 #include <sstream>
@@ -231,6 +232,7 @@ Bundle LoadBundle(const std::string& dir, const BundleLoadOptions& opts) {
   // Files that are not wanted are not read.
   auto skipped = [&](const std::string& name) {
     if (name == "recognition.avm") return !opts.recognition;
+    if (name == "appearance.app") return !opts.appearance;
     for (const std::string& n : system_names) {
       if (name == n + ".avm") return std::find(wanted.begin(), wanted.end(), n) == wanted.end();
     }
@@ -262,7 +264,18 @@ Bundle LoadBundle(const std::string& dir, const BundleLoadOptions& opts) {
   };
   b.attribution = need("ATTRIBUTION.txt");
   while (!b.attribution.empty() && b.attribution.back() == '\n') b.attribution.pop_back();
-  b.appearance = AppearanceModel::Parse(need("appearance.app"), dir + "/appearance.app");
+  if (opts.appearance) {
+    b.appearance = AppearanceModel::Parse(need("appearance.app"), dir + "/appearance.app");
+    b.visual_dim = b.appearance.FeatureDim();
+  } else {
+    const std::string path = dir + "/appearance.app";
+    std::ifstream in(path, std::ios::binary);
+    std::string head(AppearanceModel::HeaderSize(), '\0');
+    if (!in || !in.read(head.data(), static_cast<std::streamsize>(head.size()))) {
+      throw std::runtime_error(path + ": missing or shorter than its header");
+    }
+    b.visual_dim = AppearanceModel::FeatureDimOf(head, path);
+  }
   if (opts.recognition) {
     b.recognition = ParseAvModelFile(need("recognition.avm"), dir + "/recognition.avm");
   }
@@ -272,7 +285,7 @@ Bundle LoadBundle(const std::string& dir, const BundleLoadOptions& opts) {
       throw std::runtime_error(dir + "/" + n + ".avm: holds model '" + m.name + "'");
     }
     if ((opts.recognition && m.audio_dim != b.recognition.audio_dim) ||
-        (m.UsesVisual() && m.visual_dim != b.appearance.FeatureDim())) {
+        (m.UsesVisual() && m.visual_dim != b.visual_dim)) {
       throw std::runtime_error(dir + "/" + n +
                                ".avm: feature dimensions disagree with the "
                                "recognition and appearance models");

@@ -124,6 +124,11 @@ class AppearanceModel {
   std::string Serialize() const;
   // Checks every field and the checksum; throws std::runtime_error("<name>: <reason>").
   static AppearanceModel Parse(const std::string& bytes, const std::string& name);
+  // FeatureDim() of the model whose file starts with `head` (at least HeaderSize() bytes), from
+  // the header alone: for a program that needs the dimension and not the eigenmouths. Checks the
+  // magic, the version and the sizes, not the checksum; throws like Parse.
+  static int FeatureDimOf(const std::string& head, const std::string& name);
+  static size_t HeaderSize();
   void Save(
       const std::string& path) const;  // atomically (WriteFileAtomic); throws std::runtime_error
   static AppearanceModel Load(const std::string& path);

@@ -42,6 +42,7 @@ struct Bundle {
   AvModel recognition;
   std::vector<AvModel> systems;            // the systems loaded (all of them by default)
   std::vector<std::string> system_names;   // every system the bundle has, loaded or not
+  int visual_dim = 0;  // the appearance model's FeatureDim(), also when it is not loaded
   std::string dictionary;     // CMUdict-format text
   std::string training_json;  // may be empty
   // Optional files (bundles written before they existed lack them):
@@ -65,6 +66,9 @@ struct Bundle {
 // checked, and every file that is read is checked against it.
 struct BundleLoadOptions {
   bool recognition = true;  // recognition.avm
+  // appearance.app: without it only its header is read, for Bundle::visual_dim (chmmconvert needs
+  // the dimension, not the eigenmouths: most of the bundle's bytes).
+  bool appearance = true;
   bool all_systems = true;  // every <system>.avm
   // When !all_systems: only those of these systems that the bundle has (Bundle::system_names
   // lists what it has).
