@@ -69,6 +69,7 @@
 #include <gst/video/gstvideometa.h>
 #include <gst/video/video.h>
 
+#include <chmm/jaw.h>
 #include <chmm/mouth_tracker.h>
 #include <chmm/poisson.h>
 
@@ -952,23 +953,12 @@ static chmm::PoissonSolver& gst_poisson_blend_solver(GstPoissonBlend* self,
   return *cache.front().solver;
 }
 
-// Even-odd rule: is (x, y) inside the closed polygon?
-static bool gst_poisson_blend_inside(const std::vector<cv::Point2d>& poly, double x, double y) {
-  bool in = false;
-  for (size_t i = 0, j = poly.size() - 1; i < poly.size(); j = i++) {
-    const cv::Point2d& a = poly[i];
-    const cv::Point2d& b = poly[j];
-    if ((a.y > y) != (b.y > y) && x < (b.x - a.x) * (y - a.y) / (b.y - a.y) + a.x) in = !in;
-  }
-  return in;
-}
-
 // The background face region for placement `place` under `m` (mouth-frame pixel -> frame point),
 // as a polygon in mouth-frame pixels (*patch, whole pixels) and the same polygon in the frame
 // (*frame): the outline moved along the rays from its centroid, in by `inset` face units at the
 // sides and the top and out by `chin` face units straight down (the face's down: mouth-frame
-// pixels are upright), blended between the two by the ray's direction (chmm::JawCandidates'
-// mask is made the same way). Each vertex is rounded to whole mouth-frame pixels, and keeps its
+// pixels are upright), blended by the ray's direction: chmm::ReshapeOutline, which shapes
+// chmm::JawCandidates' mask too. Each vertex is rounded to whole mouth-frame pixels, and keeps its
 // last rounding (st->outline_q) while within kOutlineHysteresis of it.
 static void gst_poisson_blend_face_region(GstPoissonBlendState* st,
                                           const GstPoissonBlendPlace& place, const cv::Matx23d& m,
@@ -978,33 +968,22 @@ static void gst_poisson_blend_face_region(GstPoissonBlendState* st,
   cv::Matx23d inv;
   cv::invertAffineTransform(m, inv);
   const size_t n = place.outline.size();
-  std::vector<cv::Point2d> p(n);
-  cv::Point2d c(0.0, 0.0);
+  std::vector<double> xy(2 * n);
   for (size_t i = 0; i < n; ++i) {
     const cv::Point2d& q = place.outline[i];
-    p[i] = {inv(0, 0) * q.x + inv(0, 1) * q.y + inv(0, 2),
-            inv(1, 0) * q.x + inv(1, 1) * q.y + inv(1, 2)};
-    c += p[i];
+    xy[2 * i] = inv(0, 0) * q.x + inv(0, 1) * q.y + inv(0, 2);
+    xy[2 * i + 1] = inv(1, 0) * q.x + inv(1, 1) * q.y + inv(1, 2);
   }
-  c *= 1.0 / static_cast<double>(n);
   // Mouth-frame pixels per face unit.
   const double units = place.scale / std::hypot(m(0, 0), m(1, 0));
-  const double down = chin * units, in = inset * units;
+  const std::vector<double> moved = chmm::ReshapeOutline(xy, chin * units, inset * units);
   if (st->outline_q.size() != n) st->outline_q.assign(n, cv::Point2d(1e300, 1e300));
   patch->resize(n);
   frame->resize(n);
   for (size_t i = 0; i < n; ++i) {
-    const cv::Point2d d = p[i] - c;
-    const double r = std::hypot(d.x, d.y);
-    cv::Point2d moved = p[i];
-    if (r > 1e-9) {
-      const double ny = d.y / r;  // 1 straight down
-      const double shift = ny > 0 ? down * ny * ny - in * (1 - ny * ny) : -in;
-      moved = c + d * std::max(0.0, (r + shift) / r);
-    }
     cv::Point2d& q = st->outline_q[i];
-    if (std::abs(moved.x - q.x) > kOutlineHysteresis) q.x = std::round(moved.x);
-    if (std::abs(moved.y - q.y) > kOutlineHysteresis) q.y = std::round(moved.y);
+    if (std::abs(moved[2 * i] - q.x) > kOutlineHysteresis) q.x = std::round(moved[2 * i]);
+    if (std::abs(moved[2 * i + 1] - q.y) > kOutlineHysteresis) q.y = std::round(moved[2 * i + 1]);
     (*patch)[i] = q;
     (*frame)[i] = {m(0, 0) * q.x + m(0, 1) * q.y + m(0, 2),
                    m(1, 0) * q.x + m(1, 1) * q.y + m(1, 2)};
@@ -1014,10 +993,12 @@ static void gst_poisson_blend_face_region(GstPoissonBlendState* st,
 // Clears the pixels of `mask` (w x h, at (x0, y0) in the polygon's coordinates) outside `poly`.
 static void gst_poisson_blend_clip(uint8_t* mask, int w, int h, size_t stride, int x0, int y0,
                                    const std::vector<cv::Point2d>& poly) {
+  std::vector<double> xy;
+  for (const cv::Point2d& p : poly) xy.insert(xy.end(), {p.x, p.y});
   for (int y = 0; y < h; ++y) {
     uint8_t* row = mask + static_cast<size_t>(y) * stride;
     for (int x = 0; x < w; ++x) {
-      if (row[x] && !gst_poisson_blend_inside(poly, x0 + x, y0 + y)) row[x] = 0;
+      if (row[x] && !chmm::InsideOutline(xy, x0 + x, y0 + y)) row[x] = 0;
     }
   }
 }

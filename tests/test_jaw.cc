@@ -157,6 +157,25 @@ TEST(Jaw, SerializeRoundTripAndDamage) {
   }
 }
 
+// The outline shape jaw.h's mask and poissonblend's face cut share: out below, in elsewhere.
+TEST(Jaw, ReshapeOutlineMovesOutBelowAndInElsewhere) {
+  // A diamond around (10, 10): bottom, right, top, left.
+  const std::vector<double> d = {10, 14, 14, 10, 10, 6, 6, 10};
+  const std::vector<double> r = chmm::ReshapeOutline(d, 2.0, 1.0);
+  ASSERT_EQ(r.size(), d.size());
+  EXPECT_DOUBLE_EQ(r[0], 10.0);
+  EXPECT_DOUBLE_EQ(r[1], 16.0);  // bottom: out by `down`
+  EXPECT_DOUBLE_EQ(r[2], 13.0);  // right: in by `in`
+  EXPECT_DOUBLE_EQ(r[5], 7.0);   // top: in by `in`
+  EXPECT_DOUBLE_EQ(r[6], 7.0);   // left
+  EXPECT_TRUE(chmm::InsideOutline(r, 10, 15.5));
+  EXPECT_FALSE(chmm::InsideOutline(d, 10, 15.5));
+  EXPECT_FALSE(chmm::InsideOutline(r, 6.5, 10));
+  EXPECT_TRUE(chmm::InsideOutline(d, 6.5, 10));
+  // A vertex never crosses the centroid.
+  EXPECT_DOUBLE_EQ(chmm::ReshapeOutline(d, 0.0, 100.0)[5], 10.0);
+}
+
 TEST(Jaw, EnergyAtRateAveragesFiveFramesCentred) {
   const std::vector<float> e = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10};
   const std::vector<float> v = chmm::EnergyAtRate(e, 3, 4);

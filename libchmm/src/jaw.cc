@@ -21,48 +21,6 @@ constexpr char kMagic[8] = {'C', 'H', 'M', 'M', 'J', 'A', 'W', '1'};
 constexpr uint32_t kMaxSide = 4096;
 constexpr uint32_t kMaxCandidates = 1000;
 
-// Even-odd rule: is (x, y) inside the closed polygon xy (x0 y0 x1 y1 ...)?
-bool InsidePolygon(const std::vector<float>& xy, double x, double y) {
-  const size_t n = xy.size() / 2;
-  bool in = false;
-  for (size_t i = 0, j = n - 1; i < n; j = i++) {
-    const double xi = xy[2 * i], yi = xy[2 * i + 1], xj = xy[2 * j], yj = xy[2 * j + 1];
-    if ((yi > y) != (yj > y) && x < (xj - xi) * (y - yi) / (yj - yi) + xi) in = !in;
-  }
-  return in;
-}
-
-// The outline moved along the rays from its centroid: out by `down` pixels below the centroid
-// (beyond the chin, so that a lower chin than the background's is inside the mask) and in by `in`
-// pixels at the sides and the top (the seam on the cheeks and the upper lip, not on the face's
-// edge, where the training video's background shows).
-std::vector<float> Reshape(const std::vector<float>& xy, double down, double in) {
-  const size_t n = xy.size() / 2;
-  double cx = 0, cy = 0;
-  for (size_t i = 0; i < n; ++i) {
-    cx += xy[2 * i];
-    cy += xy[2 * i + 1];
-  }
-  cx /= static_cast<double>(n);
-  cy /= static_cast<double>(n);
-  std::vector<float> out(xy.size());
-  for (size_t i = 0; i < n; ++i) {
-    const double dx = xy[2 * i] - cx, dy = xy[2 * i + 1] - cy;
-    const double r = std::hypot(dx, dy);
-    if (r < 1e-9) {
-      out[2 * i] = xy[2 * i];
-      out[2 * i + 1] = xy[2 * i + 1];
-      continue;
-    }
-    const double ny = dy / r;  // 1 straight down
-    const double d = ny > 0 ? down * ny * ny - in * (1 - ny * ny) : -in;
-    const double f = std::max(0.0, (r + d) / r);
-    out[2 * i] = static_cast<float>(cx + dx * f);
-    out[2 * i + 1] = static_cast<float>(cy + dy * f);
-  }
-  return out;
-}
-
 double Quantile(std::vector<float> v, double q) {
   std::sort(v.begin(), v.end());
   const double pos = q * static_cast<double>(v.size() - 1);
@@ -72,6 +30,39 @@ double Quantile(std::vector<float> v, double q) {
 }
 
 }  // namespace
+
+bool InsideOutline(const std::vector<double>& xy, double x, double y) {
+  const size_t n = xy.size() / 2;
+  bool in = false;
+  for (size_t i = 0, j = n - 1; i < n; j = i++) {
+    const double xi = xy[2 * i], yi = xy[2 * i + 1], xj = xy[2 * j], yj = xy[2 * j + 1];
+    if ((yi > y) != (yj > y) && x < (xj - xi) * (y - yi) / (yj - yi) + xi) in = !in;
+  }
+  return in;
+}
+
+std::vector<double> ReshapeOutline(const std::vector<double>& xy, double down, double in) {
+  const size_t n = xy.size() / 2;
+  double cx = 0, cy = 0;
+  for (size_t i = 0; i < n; ++i) {
+    cx += xy[2 * i];
+    cy += xy[2 * i + 1];
+  }
+  cx /= static_cast<double>(n);
+  cy /= static_cast<double>(n);
+  std::vector<double> out(xy);
+  for (size_t i = 0; i < n; ++i) {
+    const double dx = xy[2 * i] - cx, dy = xy[2 * i + 1] - cy;
+    const double r = std::hypot(dx, dy);
+    if (r < 1e-9) continue;
+    const double ny = dy / r;  // 1 straight down
+    const double d = ny > 0 ? down * ny * ny - in * (1 - ny * ny) : -in;
+    const double f = std::max(0.0, (r + d) / r);
+    out[2 * i] = cx + dx * f;
+    out[2 * i + 1] = cy + dy * f;
+  }
+  return out;
+}
 
 std::string JawPatchSpec::Validate(int crop_width, int crop_height) const {
   if (width < 3 || height < 3 || width > static_cast<int>(kMaxSide) ||
@@ -172,12 +163,11 @@ JawCandidates JawCandidates::Build(const JawPatchSpec& spec, const std::vector<J
     for (size_t p = 0; p < points; ++p) mean_xy[p] += samples[i].outline_xy[p] / usable.size();
     mean_opening += samples[i].opening / static_cast<double>(usable.size());
   }
-  const std::vector<float> mean(mean_xy.begin(), mean_xy.end());
   const double down = opts.margin_units / opts.face_units_per_pixel,
                in = opts.inset_units / opts.face_units_per_pixel;
   const double lowest =
       std::max(0.0, (Quantile(openings, 0.98) - mean_opening) / opts.face_units_per_pixel);
-  const std::vector<float> outline = Reshape(mean, down + lowest, in);
+  const std::vector<double> outline = ReshapeOutline(mean_xy, down + lowest, in);
   j.mask_.assign(size_t(spec.width) * spec.height, 0);
   j.mouth_mask_.assign(j.mask_.size(), 0);
   const double a = opts.crop_width / 2.0 - opts.ellipse_margin,
@@ -192,7 +182,7 @@ JawCandidates JawCandidates::Build(const JawPatchSpec& spec, const std::vector<J
     for (int x = 1; x < spec.width - 1; ++x) {
       const double dx = (x - ecx) / a, dy = (y - ecy) / b;
       const bool mouth = a > 0 && b > 0 && dx * dx + dy * dy <= 1.0;
-      const bool face = mouth || (std::abs(x - ecx) <= half_width && InsidePolygon(outline, x, y));
+      const bool face = mouth || (std::abs(x - ecx) <= half_width && InsideOutline(outline, x, y));
       j.mask_[size_t(y) * spec.width + x] = face ? 255 : 0;
       j.mouth_mask_[size_t(y) * spec.width + x] = mouth ? 255 : 0;
       if (face) inside.emplace_back(x, y);
@@ -202,6 +192,7 @@ JawCandidates JawCandidates::Build(const JawPatchSpec& spec, const std::vector<J
   // How much of the mask above a frame's own chin its own face covers: a frame whose head is
   // turned shows the training video's background inside the mask, which cloning would paste.
   auto coverage = [&](const JawSample& f) {
+    const std::vector<double> own(f.outline_xy.begin(), f.outline_xy.end());
     double chin_y = f.outline_xy[1];  // the outline's lowest point
     for (size_t p = 1; p < f.outline_xy.size(); p += 2)
       chin_y = std::max<double>(chin_y, f.outline_xy[p]);
@@ -209,7 +200,7 @@ JawCandidates JawCandidates::Build(const JawPatchSpec& spec, const std::vector<J
     for (const auto& [x, y] : inside) {
       if (y >= chin_y) continue;
       ++above;
-      covered += InsidePolygon(f.outline_xy, x, y);
+      covered += InsideOutline(own, x, y);
     }
     return above > 0 ? static_cast<double>(covered) / above : 1.0;
   };

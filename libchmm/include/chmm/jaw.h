@@ -55,10 +55,10 @@ struct JawSample {
 };
 
 struct JawBuildOptions {
-  int candidates = 12;          // openings at evenly spaced quantiles, 2 % to 98 %
-  double max_angle_rad = 0.06;  // candidates are taken from frames with |roll| below this
-  double margin_units = 0.12;   // the mask beyond the chin, face units
-  double inset_units = 0.08;    // ... and inside the face's sides and below the nose
+  int candidates = 12;                // openings at evenly spaced quantiles, 2 % to 98 %
+  double max_angle_rad = 0.06;        // candidates are taken from frames with |roll| below this
+  double margin_units = 0.12;         // the mask beyond the chin, face units
+  double inset_units = 0.08;          // ... and inside the face's sides and below the nose
   double max_half_width_units = 0.7;  // ... and at most this far left or right of the mouth
   // A candidate's own face must cover this share of the mask above its chin (a turned head
   // shows the training video's background there).
@@ -111,6 +111,14 @@ class JawCandidates {
   std::vector<uint8_t> rgb_;     // size() patches
   std::vector<uint8_t> mask_, mouth_mask_;
 };
+
+// Outlines: closed polygons as x0 y0 x1 y1 ... (the lower face of the mask above, and the
+// background's face that poissonblend cuts it to). InsideOutline: the even-odd rule.
+bool InsideOutline(const std::vector<double>& xy, double x, double y);
+// The outline moved along the rays from its centroid: out by `down` straight below it and in by
+// `in` at the sides and above, blended by the ray's direction (down x ny^2 - in x (1 - ny^2) for a
+// ray pointing down by ny > 0, -in otherwise); a vertex never crosses the centroid.
+std::vector<double> ReshapeOutline(const std::vector<double>& xy, double down, double in);
 
 // The energy at another frame rate: out[k] is the mean of energy_100hz over the five audio frames
 // centred on audio frame factor * k (4 for 25 Hz video, 1 for 100 Hz), clipped to the sequence.
