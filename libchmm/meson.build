@@ -21,6 +21,7 @@ libchmm_sources = files(
   'src/evaluation.cc',
   'src/mouth_renderer.cc',
   'src/jaw.cc',
+  'src/noise.cc',
 )
 
 libchmm = library('chmm', libchmm_sources,

@@ -25,7 +25,7 @@ gst_env.set('GST_PLUGIN_PATH_1_0', plugin_build_dir)
 gst_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-build.bin')
 
 # Pure libchmm tests.
-foreach t : ['mfcc', 'htk', 'alignment', 'appearance', 'units', 'gmm', 'inference', 'av_model', 'bundle', 'conversion', 'recognizer', 'mouth_renderer', 'poisson', 'jaw']
+foreach t : ['mfcc', 'htk', 'alignment', 'appearance', 'units', 'gmm', 'inference', 'av_model', 'bundle', 'conversion', 'recognizer', 'mouth_renderer', 'poisson', 'jaw', 'noise']
   exe = executable('test-' + t, files('test_' + t + '.cc'),
     dependencies : [test_util_dep, dependency('gtest', main : true)])
   test(t, exe, env : base_env, protocol : 'gtest', timeout : 120)
