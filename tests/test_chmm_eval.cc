@@ -88,9 +88,52 @@ TEST_F(ChmmEval, JsonHasEveryFieldOfTheIssue) {
   EXPECT_NEAR(Field(js, "\"frames\""), 300, 8);
   EXPECT_NEAR(Field(js, "\"audio_seconds\""), 12.0, 0.5);
   EXPECT_GT(Field(js, "\"conversion_seconds\""), 0.0);
+  EXPECT_GT(Field(js, "\"recognition_seconds\""), 0.0);
+  EXPECT_GT(Field(js, "\"ph-hmm\": \\{[^}]*\"cpu_seconds\""), 0.0);
   for (const char* png : {"first-coefficient.png", "convergence.png", "systems.png"}) {
     EXPECT_GT(fs::file_size(plots + "/" + png), 1000u) << png;
   }
+}
+
+// Noise at given SNRs: one entry a kind and SNR, the same figures when rerun (seeded noise), and
+// speech drowned at -10 dB recognised far worse than clean speech.
+TEST_F(ChmmEval, NoiseConditionsAreScoredAndRepeatable) {
+  std::string js[2];
+  for (int run = 0; run < 2; ++run) {
+    const std::string out = dir_ + "/noise" + std::to_string(run) + ".json";
+    const std::string plots = dir_ + "/noise-plots";
+    const test::ToolRun r = test::RunTool(
+        CHMM_EVAL_EXE, "--data " + Quote(grid_) + " --list test.txt --limit 3 --bundle " +
+                           Quote(dir_ + "/bundle") + " --json " + Quote(out) + " --cache " +
+                           Quote(dir_ + "/cache") +
+                           " --systems ph-hmm,ph-vi-chmm --noise white,babble --snr 30,-10"
+                           " --babble-talkers 2 --threads " +
+                           std::to_string(run + 1) + (run == 0 ? " --plots " + Quote(plots) : ""));
+    ASSERT_EQ(r.status, 0) << r.err;
+    EXPECT_NE(r.out.find("ACC in noise"), std::string::npos) << r.out;
+    js[run] = ReadFileBytes(out);
+    if (run == 0) EXPECT_GT(fs::file_size(plots + "/noise.png"), 1000u);
+  }
+  const auto noise_part = [](const std::string& s) {
+    const size_t from = s.find("\"noise\": ["), to = s.find("\"conversion_system\"");
+    return from == std::string::npos ? std::string() : s.substr(from, to - from);
+  };
+  ASSERT_FALSE(noise_part(js[0]).empty()) << js[0];
+  EXPECT_EQ(noise_part(js[0]), noise_part(js[1]));  // seeded, and independent of the threads
+  const std::regex entry(
+      "\\{\"noise\": \"(white|babble)\", \"snr_db\": (-?[0-9.]+), "
+      "\"phone_error_rate\": ([0-9.]+), \"systems\": \\{\"ph-hmm\"");
+  std::vector<std::string> seen;
+  double per_drowned = 0.0;
+  for (std::sregex_iterator it(js[0].begin(), js[0].end(), entry), end; it != end; ++it) {
+    seen.push_back((*it)[1].str() + "@" + std::to_string(std::stoi((*it)[2].str())));
+    if ((*it)[1].str() == "white" && std::stod((*it)[2].str()) < 0) {
+      per_drowned = std::stod((*it)[3].str());
+    }
+  }
+  EXPECT_EQ(seen, (std::vector<std::string>{"white@30", "white@-10", "babble@30", "babble@-10"}));
+  EXPECT_GT(per_drowned, Field(js[0], "\"phone_error_rate\"") + 0.2);
+  EXPECT_NE(js[0].find("\"babble_talkers\": [\""), std::string::npos);
 }
 
 // GRID's official layout (s1/<id>.mpg, alignments/s1/<id>.align, no phone alignments): the
@@ -221,6 +264,16 @@ TEST_F(ChmmEval, BadInputGivesOneLineErrors) {
       {CHMM_EVAL_EXE,
        "--data " + Quote(grid_) + " --list test.txt --bundle " + b + " --json x --grammar words",
        "--grammar"},
+      {CHMM_EVAL_EXE,
+       "--data " + Quote(grid_) + " --list test.txt --bundle " + b + " --json x --snr 10",
+       "--snr needs --noise"},
+      {CHMM_EVAL_EXE,
+       "--data " + Quote(grid_) + " --list test.txt --bundle " + b + " --json x --noise pink",
+       "pink"},
+      {CHMM_EVAL_EXE,
+       "--data " + Quote(grid_) + " --list test.txt --bundle " + b +
+           " --json x --noise white --snr 10,loud",
+       "loud"},
       {CHMM_CONVERT_EXE, "--bundle " + b + " --audio /nonexistent.wav --timings x", "nonexistent"},
       {CHMM_CONVERT_EXE,
        "--bundle " + b + " --audio " + Quote(grid_ + "/video/bbaf2n.mkv") +

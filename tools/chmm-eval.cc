@@ -18,10 +18,14 @@
 #include <thread>
 #include <vector>
 
+#include "chmm-media.h"
+#include "chmm/binio.h"
 #include "chmm/bundle.h"
 #include "chmm/corpus.h"
 #include "chmm/evaluation.h"
 #include "chmm/fileutil.h"
+#include "chmm/mfcc.h"
+#include "chmm/noise.h"
 #include "chmm/parallel.h"
 #include "chmm/recognizer.h"
 #include "chmm/resample.h"
@@ -58,7 +62,14 @@ const char kUsage[] =
     "                       variance); the visual chain's posteriors then follow the audio more\n"
     "  --lm-scale X         language model scale of the recogniser (default 8)\n"
     "  --insertion-penalty X  log penalty a phoneme (default -4)\n"
-    "  --threads N          worker threads (default: the machine's cores)\n";
+    "  --threads N          worker threads (default: the machine's cores)\n"
+    "\n"
+    "Noise (the audio decoded again, the noise added, the MFCCs recomputed; video unchanged):\n"
+    "  --noise KINDS        also score every system with white and/or babble noise added to the\n"
+    "                       audio (comma-separated: white,babble), at each SNR of --snr\n"
+    "  --snr LIST           comma-separated SNRs in dB over each whole sentence (default 20,10,0)\n"
+    "  --babble-talkers N   babble is N other sentences of DIR spoken at once, none of FILE's\n"
+    "                       (default 6)\n";
 
 int Usage(const std::string& why) {
   std::fprintf(stderr, "chmm-eval: %s\n(chmm-eval --help for usage)\n", why.c_str());
@@ -68,6 +79,9 @@ int Usage(const std::string& why) {
 struct Args {
   std::string data, list, bundle, json, plots, cache;
   std::vector<std::string> systems;
+  std::vector<std::string> noise_kinds;  // "white", "babble"
+  std::vector<double> snrs;
+  int babble_talkers = 6;
   int limit = 0, threads = 2;
   bool merge_visual = false;
   chmm::StreamConverterOptions conv;
@@ -86,7 +100,10 @@ struct SentenceResult {
   std::map<std::string, Eigen::MatrixXf> predicted;  // system -> frames x P
   std::map<std::string, std::vector<double>> objective;
   std::map<std::string, int> iterations;
+  std::map<std::string, double> system_cpu;  // conversion only, thread CPU seconds
+  double recognition_cpu = 0.0;
   Eigen::MatrixXf oracle, viterbi, reference_phones;
+  std::vector<chmm::PhonemeId> ref_phonemes;
   chmm::ErrorCounts errors;
   double audio_seconds = 0.0, cpu_seconds = 0.0;
 };
@@ -109,6 +126,114 @@ std::string ScoresJson(const chmm::ScoreAccumulator& acc) {
   return "{\"amse\": " + Num(s.amse) + ", \"acc\": " + Num(s.acc) +
          ", \"acc_first_three\": " + Num(first3) +
          ", \"first_coefficient_correlation\": " + Num(acc.Correlation(0)) + "}";
+}
+
+// The scores of every system in one noise condition.
+struct NoiseCondition {
+  std::string kind;  // "white" or "babble"
+  double snr_db = 0.0;
+  std::map<std::string, chmm::ScoreAccumulator> scores;
+  chmm::ErrorCounts errors;
+};
+
+// Babble's talkers: `count` sentences of the corpus spread over those not in `exclude`, decoded and
+// with their leading and trailing silence cut.
+std::vector<std::vector<float>> BabbleTalkers(const chmm::Corpus& corpus,
+                                              const std::vector<std::string>& exclude, int count,
+                                              std::vector<std::string>* chosen) {
+  std::vector<std::string> pool;
+  for (const std::string& id : corpus.Ids()) {
+    if (std::find(exclude.begin(), exclude.end(), id) == exclude.end()) pool.push_back(id);
+  }
+  if (static_cast<int>(pool.size()) < count) {
+    throw std::runtime_error("--babble-talkers " + std::to_string(count) + ": " + corpus.dir() +
+                             " has only " + std::to_string(pool.size()) +
+                             " sentences outside the list");
+  }
+  std::vector<std::vector<float>> talkers;
+  for (int k = 0; k < count; ++k) {
+    const std::string& id = pool[pool.size() * k / count];
+    std::vector<float> t =
+        chmm::TrimSilence(chmm::media::DecodeAudio(corpus.MediaPath(id), 16000), 16000);
+    if (t.empty()) throw std::runtime_error(corpus.MediaPath(id) + ": silence only (babble)");
+    talkers.push_back(std::move(t));
+    chosen->push_back(id);
+  }
+  return talkers;
+}
+
+// Every system scored again on the sentences of `results` with noise added to their audio, one
+// condition per kind and SNR. The recognition and the conversion run as on clean speech; the
+// ground truth (the video's parameters) stays the clean run's.
+std::vector<NoiseCondition> ScoreInNoise(const Args& a, const chmm::Corpus& corpus,
+                                         const std::vector<const chmm::AvModel*>& systems,
+                                         const chmm::Recognizer& recognizer,
+                                         const std::vector<SentenceResult>& results,
+                                         std::vector<std::string>* babble_ids) {
+  using namespace chmm;
+  std::vector<std::vector<float>> talkers;
+  if (std::find(a.noise_kinds.begin(), a.noise_kinds.end(), "babble") != a.noise_kinds.end()) {
+    std::vector<std::string> ids;
+    for (const SentenceResult& r : results) ids.push_back(r.id);
+    talkers = BabbleTalkers(corpus, ids, a.babble_talkers, babble_ids);
+  }
+  std::vector<std::vector<float>> clean(results.size());
+  std::vector<NoiseCondition> out;
+  for (const std::string& kind : a.noise_kinds) {
+    for (double snr : a.snrs) {
+      std::fprintf(stderr, "%s noise at %g dB ...\n", kind.c_str(), snr);
+      // Per sentence, then accumulated in sentence order (the same figures whatever the threads).
+      std::vector<std::map<std::string, Eigen::MatrixXf>> predicted(results.size());
+      std::vector<ErrorCounts> errors(results.size());
+      std::vector<std::string> failures(results.size());
+      RunWorkers(a.threads, [&](int w) {
+        for (size_t i = w; i < results.size(); i += a.threads) {
+          try {
+            const SentenceResult& r = results[i];
+            if (clean[i].empty()) clean[i] = media::DecodeAudio(corpus.MediaPath(r.id), 16000);
+            std::vector<float> audio = clean[i];
+            const std::string key = r.id + "/" + kind + "/" + std::to_string(snr);
+            const uint64_t seed = binio::Fnv1a64(key.data(), key.size());
+            AddNoiseAtSnr(&audio,
+                          kind == "white" ? WhiteNoise(audio.size(), seed)
+                                          : Babble(talkers, audio.size(), seed),
+                          snr);
+            int64_t frames = 0;
+            const std::vector<float> m =
+                ComputeMfcc(MfccOptions(), audio.data(), audio.size(), &frames);
+            if (frames < 1) throw std::runtime_error("audio too short for one MFCC frame");
+            const Eigen::MatrixXf mfcc = Eigen::Map<
+                const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+                m.data(), frames, 39);
+            const Recognition rec = recognizer.Recognize(mfcc);
+            if (!rec.ok) throw std::runtime_error("no recognition path");
+            errors[i] = PhoneErrors(r.ref_phonemes, rec.Labels());
+            for (const AvModel* sys : systems) {
+              predicted[i][sys->name] = AudioToVideoRate(
+                  ConvertRecognized(*sys, mfcc, rec, a.conv).visual, r.actual.rows());
+            }
+          } catch (const std::exception& e) {
+            failures[i] = e.what();
+          }
+        }
+      });
+      NoiseCondition c;
+      c.kind = kind;
+      c.snr_db = snr;
+      for (size_t i = 0; i < results.size(); ++i) {
+        if (!failures[i].empty()) {
+          throw std::runtime_error(results[i].id + " (" + kind + " noise): " + failures[i]);
+        }
+        for (const auto& [name, p] : predicted[i]) c.scores[name].Add(p, results[i].actual);
+        c.errors.reference += errors[i].reference;
+        c.errors.substitutions += errors[i].substitutions;
+        c.errors.deletions += errors[i].deletions;
+        c.errors.insertions += errors[i].insertions;
+      }
+      out.push_back(std::move(c));
+    }
+  }
+  return out;
 }
 
 int Run(const Args& a) {
@@ -177,6 +302,7 @@ int Run(const Args& a) {
             ref.phoneme_starts.push_back(ref.NumFrames());
           }
         }
+        r.ref_phonemes = ref.phonemes;
         const int video = fe.video_frames;
         r.actual = AudioToVideoRate(tools::VisualFeatures(bundle.appearance, fe), video);
         r.audio_seconds = fe.mfcc.rows() / 100.0;
@@ -185,11 +311,13 @@ int Run(const Args& a) {
         const Recognition rec = recognizer.Recognize(fe.mfcc);
         if (!rec.ok) throw std::runtime_error("no recognition path");
         const double recognition_cpu = ThreadCpuSeconds() - c0;
+        r.recognition_cpu = recognition_cpu;
         r.errors = PhoneErrors(ref.phonemes, rec.Labels());
         for (const AvModel* m : systems) {
           const double c1 = ThreadCpuSeconds();
           const SegmentResult s = ConvertRecognized(*m, fe.mfcc, rec, a.conv);
-          if (m == chmm_system) r.cpu_seconds = recognition_cpu + ThreadCpuSeconds() - c1;
+          r.system_cpu[m->name] = ThreadCpuSeconds() - c1;
+          if (m == chmm_system) r.cpu_seconds = recognition_cpu + r.system_cpu[m->name];
           r.predicted[m->name] = AudioToVideoRate(s.visual, video);
           r.objective[m->name] = s.objective;
           r.iterations[m->name] = s.iterations;
@@ -250,6 +378,17 @@ int Run(const Args& a) {
     frames += r.actual.rows();
   }
 
+  std::vector<std::string> babble_ids;
+  const std::vector<NoiseCondition> noise =
+      a.noise_kinds.empty() ? std::vector<NoiseCondition>()
+                            : ScoreInNoise(a, corpus, systems, recognizer, results, &babble_ids);
+  double recognition_cpu = 0.0;
+  std::map<std::string, double> system_cpu;
+  for (const SentenceResult& r : results) {
+    recognition_cpu += r.recognition_cpu;
+    for (const auto& [name, sec] : r.system_cpu) system_cpu[name] += sec;
+  }
+
   std::ostringstream js;
   js << "{\n  \"attribution\": \""
      << "GRID corpus, Cooke et al. 2006, CC BY 4.0"
@@ -266,7 +405,8 @@ int Run(const Args& a) {
     s.pop_back();
     js << (first ? "" : ",") << "\n    \"" << m->name << "\": " << s
        << ", \"amse_smoothed\": " << Num(sm.amse) << ", \"acc_smoothed\": " << Num(sm.acc)
-       << ", \"mean_iterations\": " << Num(iters / results.size()) << "}";
+       << ", \"mean_iterations\": " << Num(iters / results.size())
+       << ", \"cpu_seconds\": " << Num(system_cpu[m->name]) << "}";
     first = false;
   }
   js << "\n  },\n";
@@ -293,6 +433,30 @@ int Run(const Args& a) {
      << "\",\n";
   js << "  \"audio_seconds\": " << Num(audio_seconds) << ",\n";
   js << "  \"conversion_seconds\": " << Num(cpu_seconds) << ",\n";
+  js << "  \"recognition_seconds\": " << Num(recognition_cpu) << ",\n";
+  if (!noise.empty()) {
+    js << "  \"noise\": [";
+    for (size_t k = 0; k < noise.size(); ++k) {
+      const NoiseCondition& c = noise[k];
+      js << (k ? "," : "") << "\n    {\"noise\": \"" << c.kind
+         << "\", \"snr_db\": " << Num(c.snr_db)
+         << ", \"phone_error_rate\": " << Num(c.errors.Rate()) << ", \"systems\": {";
+      bool first_system = true;
+      for (const AvModel* m : systems) {
+        js << (first_system ? "" : ", ") << "\"" << m->name
+           << "\": " << ScoresJson(c.scores.at(m->name));
+        first_system = false;
+      }
+      js << "}}";
+    }
+    js << "\n  ],\n  \"noise_snr\": \"over each whole sentence, silences included\",\n";
+    if (!babble_ids.empty()) {
+      js << "  \"babble_talkers\": [";
+      for (size_t k = 0; k < babble_ids.size(); ++k)
+        js << (k ? ", " : "") << "\"" << babble_ids[k] << "\"";
+      js << "],\n";
+    }
+  }
   js << "  \"conversion_system\": \"" << chmm_system->name << "\",\n";
   js << "  \"frames\": " << frames << ",\n";
   // How well the appearance model describes this folder's mouths: every 5th frame of up to 50
@@ -342,6 +506,19 @@ int Run(const Args& a) {
       "(%.1f x real time); %ld frames\n",
       100.0 * errors.Rate(), errors.reference, chmm_system->name.c_str(), cpu_seconds,
       audio_seconds, audio_seconds / std::max(1e-9, cpu_seconds), frames);
+  if (!noise.empty()) {
+    std::printf("\nACC in noise (SNR over each whole sentence)\n%-8s %6s %7s", "noise", "SNR",
+                "PER");
+    for (const AvModel* m : systems) std::printf(" %11s", m->name.c_str());
+    std::printf("\n%-8s %6s %6.2f%%", "clean", "-", 100.0 * errors.Rate());
+    for (const AvModel* m : systems) std::printf(" %11.4f", raw[m->name].Result().acc);
+    std::printf("\n");
+    for (const NoiseCondition& c : noise) {
+      std::printf("%-8s %6g %6.2f%%", c.kind.c_str(), c.snr_db, 100.0 * c.errors.Rate());
+      for (const AvModel* m : systems) std::printf(" %11.4f", c.scores.at(m->name).Result().acc);
+      std::printf("\n");
+    }
+  }
 
   if (!a.plots.empty()) {
     std::filesystem::create_directories(a.plots);
@@ -387,6 +564,36 @@ int Run(const Args& a) {
     all.series.push_back(actual);
     plot::WritePng(all, a.plots + "/systems.png");
     std::fprintf(stderr, "wrote %s/{first-coefficient,convergence,systems}.png\n", a.plots.c_str());
+    if (!noise.empty()) {
+      // ACC against SNR, one panel per kind of noise; clean speech drawn 10 dB above the highest
+      // SNR.
+      const double clean_x = *std::max_element(a.snrs.begin(), a.snrs.end()) + 10.0;
+      std::vector<plot::Figure> figs;
+      for (const std::string& kind : a.noise_kinds) {
+        plot::Figure f;
+        char title[160];
+        std::snprintf(title, sizeof title,
+                      "ACC in %s noise (the rightmost point, at %g dB, is clean speech)",
+                      kind.c_str(), clean_x);
+        f.title = title;
+        f.x_label = "SNR (dB)";
+        f.y_label = "ACC (Eq. 21)";
+        for (const AvModel* m : systems) {
+          plot::Series s{m->name, {}, {}, false};
+          std::vector<std::pair<double, double>> points;
+          for (const NoiseCondition& c : noise) {
+            if (c.kind == kind) points.push_back({c.snr_db, c.scores.at(m->name).Result().acc});
+          }
+          points.push_back({clean_x, raw[m->name].Result().acc});
+          std::sort(points.begin(), points.end());
+          for (const auto& [x, y] : points) s.x.push_back(x), s.y.push_back(y);
+          f.series.push_back(s);
+        }
+        figs.push_back(f);
+      }
+      plot::WritePngStack(figs, a.plots + "/noise.png");
+      std::fprintf(stderr, "wrote %s/noise.png\n", a.plots.c_str());
+    }
   }
   std::fprintf(stderr, "wrote %s\n", a.json.c_str());
   return 0;
@@ -447,6 +654,26 @@ int main(int argc, char** argv) {
           return Usage("--weighting is posterior, printed or prior, not '" + g + "'");
       } else if (arg == "--grammar") {
         a.conv.recognizer.grammar = chmm::tools::GrammarOption(v);
+      } else if (arg == "--noise") {
+        a.noise_kinds.clear();
+        std::stringstream ss(v);
+        std::string kind;
+        while (std::getline(ss, kind, ',')) {
+          if (kind != "white" && kind != "babble")
+            return Usage("--noise is white, babble or white,babble, not '" + kind + "'");
+          if (std::find(a.noise_kinds.begin(), a.noise_kinds.end(), kind) == a.noise_kinds.end())
+            a.noise_kinds.push_back(kind);
+        }
+        if (a.noise_kinds.empty()) return Usage("--noise is empty");
+      } else if (arg == "--snr") {
+        a.snrs.clear();
+        std::stringstream ss(v);
+        std::string db;
+        while (std::getline(ss, db, ','))
+          a.snrs.push_back(chmm::tools::DoubleOption(arg, db.c_str(), -30.0, 100.0));
+        if (a.snrs.empty()) return Usage("--snr is empty");
+      } else if (arg == "--babble-talkers") {
+        a.babble_talkers = chmm::tools::IntOption(arg, v, 1, 100);
       } else if (arg == "--systems") {
         for (const std::string& n : chmm::tools::SystemsOption(v)) a.systems.push_back(n);
       } else {
@@ -459,6 +686,8 @@ int main(int argc, char** argv) {
   if (a.data.empty() || a.list.empty() || a.bundle.empty() || a.json.empty()) {
     return Usage("--data, --list, --bundle and --json are required");
   }
+  if (!a.snrs.empty() && a.noise_kinds.empty()) return Usage("--snr needs --noise");
+  if (!a.noise_kinds.empty() && a.snrs.empty()) a.snrs = {20.0, 10.0, 0.0};
   try {
     return Run(a);
   } catch (const std::exception& e) {
