@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
 
 PACKAGES=(
-  g++ pkg-config meson ninja-build python3 python3-numpy pocketsphinx-en-us
+  g++ pkg-config meson ninja-build python3 python3-numpy pocketsphinx pocketsphinx-en-us
   libeigen3-dev libgtest-dev libbenchmark-dev libopencv-dev opencv-data libdlib-dev libdlib-data
   libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev gstreamer1.0-tools
   gstreamer1.0-plugins-base gstreamer1.0-plugins-good gstreamer1.0-plugins-bad
