@@ -151,6 +151,15 @@ exe = executable('test-chmm-eval', files('test_chmm_eval.cc'),
 test('chmm_eval', exe, env : base_env, protocol : 'gtest', timeout : 600,
   depends : [chmm_train, chmm_eval, chmm_convert, chmm_features])
 
+# chmm-phones: hand-written hypotheses scored against GRID's phones, and the recogniser on a small
+# bundle (recognition model and ph-hmm) trained from GRID in the suite's set-up.
+exe = executable('test-chmm-phones', files('test_chmm_phones.cc'),
+  dependencies : [test_util_dep, chmm_media_dep, dependency('gtest', main : true)],
+  cpp_args : ['-DCHMM_TRAIN_EXE="' + chmm_train.full_path() + '"',
+              '-DCHMM_PHONES_EXE="' + chmm_phones.full_path() + '"'])
+test('chmm_phones', exe, env : base_env, protocol : 'gtest', timeout : 600,
+  depends : [chmm_train, chmm_phones])
+
 # pipelines/animate.sh end to end on a small bundle trained from GRID in the suite's set-up: the
 # script runs gst-launch-1.0 with the system's plugins and this build's (GST_PLUGIN_PATH), and the
 # test reads the MP4s back through the same registry (a private one).

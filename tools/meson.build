@@ -39,3 +39,8 @@ chmm_convert = executable('chmm-convert', files('chmm-convert.cc'),
 chmm_mouth_compare = executable('chmm-mouth-compare', files('chmm-mouth-compare.cc'),
   dependencies : [libchmm_dep, libchmm_vision_dep, chmm_media_dep],
   install : true)
+
+# Phone recognition scored on a GRID folder, ours or another recogniser's output (bench/pocketsphinx-bench.sh).
+chmm_phones = executable('chmm-phones', files('chmm-phones.cc'),
+  dependencies : [libchmm_dep, chmm_media_dep],
+  install : true)
