@@ -112,7 +112,9 @@ TEST_F(ChmmEval, NoiseConditionsAreScoredAndRepeatable) {
     ASSERT_EQ(r.status, 0) << r.err;
     EXPECT_NE(r.out.find("ACC in noise"), std::string::npos) << r.out;
     js[run] = ReadFileBytes(out);
-    if (run == 0) EXPECT_GT(fs::file_size(plots + "/noise.png"), 1000u);
+    if (run == 0) {
+      EXPECT_GT(fs::file_size(plots + "/noise.png"), 1000u);
+    }
   }
   const auto noise_part = [](const std::string& s) {
     const size_t from = s.find("\"noise\": ["), to = s.find("\"conversion_system\"");

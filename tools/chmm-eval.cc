@@ -3,8 +3,6 @@
 // predicted visual parameters are compared with the ones the bundle's appearance model measures
 // on the sentence's own video: AMSE (Eq. 20) and ACC (Eq. 21) over all frames, with an oracle and
 // the single-state baseline beside them.
-#include <time.h>
-
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -87,12 +85,6 @@ struct Args {
   chmm::StreamConverterOptions conv;
 };
 
-double ThreadCpuSeconds() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
-}
-
 // What one sentence gives, at 25 Hz.
 struct SentenceResult {
   std::string id;
@@ -108,12 +100,6 @@ struct SentenceResult {
   double audio_seconds = 0.0, cpu_seconds = 0.0;
 };
 
-std::string Num(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.4f", v);
-  return buf;
-}
-
 // The mean correlation of the first three coefficients (red 1-3), where most of the mouth's shape
 // is.
 double FirstThree(const chmm::ScoreAccumulator& acc) {
@@ -123,9 +109,11 @@ double FirstThree(const chmm::ScoreAccumulator& acc) {
 std::string ScoresJson(const chmm::ScoreAccumulator& acc) {
   const chmm::Scores s = acc.Result();
   const double first3 = FirstThree(acc);
-  return "{\"amse\": " + Num(s.amse) + ", \"acc\": " + Num(s.acc) +
-         ", \"acc_first_three\": " + Num(first3) +
-         ", \"first_coefficient_correlation\": " + Num(acc.Correlation(0)) + "}";
+  return "{\"amse\": " + chmm::tools::JsonNumber(s.amse) +
+         ", \"acc\": " + chmm::tools::JsonNumber(s.acc) +
+         ", \"acc_first_three\": " + chmm::tools::JsonNumber(first3) +
+         ", \"first_coefficient_correlation\": " + chmm::tools::JsonNumber(acc.Correlation(0)) +
+         "}";
 }
 
 // The scores of every system in one noise condition.
@@ -307,16 +295,16 @@ int Run(const Args& a) {
         r.actual = AudioToVideoRate(tools::VisualFeatures(bundle.appearance, fe), video);
         r.audio_seconds = fe.mfcc.rows() / 100.0;
 
-        const double c0 = ThreadCpuSeconds();
+        const double c0 = chmm::tools::ThreadCpuSeconds();
         const Recognition rec = recognizer.Recognize(fe.mfcc);
         if (!rec.ok) throw std::runtime_error("no recognition path");
-        const double recognition_cpu = ThreadCpuSeconds() - c0;
+        const double recognition_cpu = chmm::tools::ThreadCpuSeconds() - c0;
         r.recognition_cpu = recognition_cpu;
         r.errors = PhoneErrors(ref.phonemes, rec.Labels());
         for (const AvModel* m : systems) {
-          const double c1 = ThreadCpuSeconds();
+          const double c1 = chmm::tools::ThreadCpuSeconds();
           const SegmentResult s = ConvertRecognized(*m, fe.mfcc, rec, a.conv);
-          r.system_cpu[m->name] = ThreadCpuSeconds() - c1;
+          r.system_cpu[m->name] = chmm::tools::ThreadCpuSeconds() - c1;
           if (m == chmm_system) r.cpu_seconds = recognition_cpu + r.system_cpu[m->name];
           r.predicted[m->name] = AudioToVideoRate(s.visual, video);
           r.objective[m->name] = s.objective;
@@ -404,9 +392,10 @@ int Run(const Args& a) {
     std::string s = ScoresJson(raw[m->name]);
     s.pop_back();
     js << (first ? "" : ",") << "\n    \"" << m->name << "\": " << s
-       << ", \"amse_smoothed\": " << Num(sm.amse) << ", \"acc_smoothed\": " << Num(sm.acc)
-       << ", \"mean_iterations\": " << Num(iters / results.size())
-       << ", \"cpu_seconds\": " << Num(system_cpu[m->name]) << "}";
+       << ", \"amse_smoothed\": " << chmm::tools::JsonNumber(sm.amse)
+       << ", \"acc_smoothed\": " << chmm::tools::JsonNumber(sm.acc)
+       << ", \"mean_iterations\": " << chmm::tools::JsonNumber(iters / results.size())
+       << ", \"cpu_seconds\": " << chmm::tools::JsonNumber(system_cpu[m->name]) << "}";
     first = false;
   }
   js << "\n  },\n";
@@ -417,7 +406,7 @@ int Run(const Args& a) {
     js << "  \"reference_phones\": {\"system\": \"" << chmm_system->name
        << "\", \"scores\": " << ScoresJson(reference) << "},\n";
   }
-  js << "  \"phone_error_rate\": " << Num(errors.Rate()) << ",\n";
+  js << "  \"phone_error_rate\": " << chmm::tools::JsonNumber(errors.Rate()) << ",\n";
   js << "  \"phone_errors\": {\"reference\": " << errors.reference
      << ", \"substitutions\": " << errors.substitutions << ", \"deletions\": " << errors.deletions
      << ", \"insertions\": " << errors.insertions << "},\n";
@@ -431,16 +420,17 @@ int Run(const Args& a) {
      << (a.conv.recognizer.grammar == RecognizerOptions::Grammar::kGridWords ? "grid-words"
                                                                              : "phone-loop")
      << "\",\n";
-  js << "  \"audio_seconds\": " << Num(audio_seconds) << ",\n";
-  js << "  \"conversion_seconds\": " << Num(cpu_seconds) << ",\n";
-  js << "  \"recognition_seconds\": " << Num(recognition_cpu) << ",\n";
+  js << "  \"audio_seconds\": " << chmm::tools::JsonNumber(audio_seconds) << ",\n";
+  js << "  \"conversion_seconds\": " << chmm::tools::JsonNumber(cpu_seconds) << ",\n";
+  js << "  \"recognition_seconds\": " << chmm::tools::JsonNumber(recognition_cpu) << ",\n";
   if (!noise.empty()) {
     js << "  \"noise\": [";
     for (size_t k = 0; k < noise.size(); ++k) {
       const NoiseCondition& c = noise[k];
       js << (k ? "," : "") << "\n    {\"noise\": \"" << c.kind
-         << "\", \"snr_db\": " << Num(c.snr_db)
-         << ", \"phone_error_rate\": " << Num(c.errors.Rate()) << ", \"systems\": {";
+         << "\", \"snr_db\": " << chmm::tools::JsonNumber(c.snr_db)
+         << ", \"phone_error_rate\": " << chmm::tools::JsonNumber(c.errors.Rate())
+         << ", \"systems\": {";
       bool first_system = true;
       for (const AvModel* m : systems) {
         js << (first_system ? "" : ", ") << "\"" << m->name
@@ -474,12 +464,13 @@ int Run(const Args& a) {
     const Eigen::Index count = static_cast<Eigen::Index>(sample.size() / size);
     const CropMatrix crops = Eigen::Map<const CropMatrix>(sample.data(), count, size);
     js << "  \"appearance\": {\"variance_preserved\": "
-       << Num(bundle.appearance.VariancePreservedOn(crops))
-       << ", \"psnr_db\": " << Num(bundle.appearance.ReconstructionPsnr(crops))
+       << chmm::tools::JsonNumber(bundle.appearance.VariancePreservedOn(crops))
+       << ", \"psnr_db\": " << chmm::tools::JsonNumber(bundle.appearance.ReconstructionPsnr(crops))
        << ", \"crops\": " << count << "},\n";
   }
   js << "  \"elapsed_seconds\": "
-     << Num(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count())
+     << chmm::tools::JsonNumber(
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count())
      << "\n}\n";
   WriteFileAtomic(a.json, js.str());
 

@@ -12,6 +12,7 @@
 #include "chmm-media.h"
 #include "chmm/mfcc.h"
 #include "chmm/mouth_tracker.h"
+#include "cli.h"
 
 namespace {
 
@@ -94,13 +95,6 @@ double Quantile(std::vector<double> v, double q) {
   return v[static_cast<size_t>(std::lround(q * (v.size() - 1)))];
 }
 
-std::string Num(double v) {
-  if (!std::isfinite(v)) return "null";
-  char b[32];
-  std::snprintf(b, sizeof b, "%.4f", v);
-  return b;
-}
-
 int Run(const std::string& reference, const std::string& animated, const std::string& json) {
   chmm::media::EnsureGstInit();
   const Track r = TrackVideo(reference), a = TrackVideo(animated);
@@ -160,9 +154,12 @@ int Run(const std::string& reference, const std::string& animated, const std::st
                  "{\"reference\": \"%s\", \"animated\": \"%s\", \"frames\": %zu, "
                  "\"found_reference\": %s, \"found_animated\": %s, \"placement_median\": %s, "
                  "\"placement_p95\": %s, \"lip_sync\": %s, \"energy_baseline\": %s}\n",
-                 reference.c_str(), animated.c_str(), n, Num(double(found_r) / n).c_str(),
-                 Num(double(found_a) / n).c_str(), Num(Quantile(dist, 0.5)).c_str(),
-                 Num(Quantile(dist, 0.95)).c_str(), Num(sync).c_str(), Num(base).c_str());
+                 reference.c_str(), animated.c_str(), n,
+                 chmm::tools::JsonNumber(double(found_r) / n).c_str(),
+                 chmm::tools::JsonNumber(double(found_a) / n).c_str(),
+                 chmm::tools::JsonNumber(Quantile(dist, 0.5)).c_str(),
+                 chmm::tools::JsonNumber(Quantile(dist, 0.95)).c_str(),
+                 chmm::tools::JsonNumber(sync).c_str(), chmm::tools::JsonNumber(base).c_str());
     std::fclose(f);
   }
   return 0;

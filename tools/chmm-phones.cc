@@ -3,8 +3,6 @@
 // output read from a file (--hypotheses), against the folder's reference phonemes (its phone
 // alignment, or in GRID's official layout the word alignment through the dictionary). The phone
 // error rate is chmm-eval's: PhoneErrors, a Levenshtein alignment with silence removed from both.
-#include <time.h>
-
 #include <algorithm>
 #include <cctype>
 #include <cstdio>
@@ -62,18 +60,6 @@ struct Args {
   std::string data, list, bundle, hypotheses, json, audio_dir;
   chmm::RecognizerOptions recognizer;
 };
-
-double ThreadCpuSeconds() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
-}
-
-std::string Num(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.4f", v);
-  return buf;
-}
 
 std::string JsonString(const std::string& s) {
   std::string out = "\"";
@@ -188,14 +174,14 @@ int Run(const Args& a) {
   double audio_seconds = 0.0, recognition_cpu = 0.0, mfcc_cpu = 0.0, load_cpu = 0.0;
   if (!a.bundle.empty()) {
     // The recognition part only: no eigenmouths, no AV systems (most of a bundle's bytes).
-    const double c0 = ThreadCpuSeconds();
+    const double c0 = chmm::tools::ThreadCpuSeconds();
     BundleLoadOptions lo;
     lo.appearance = false;
     lo.all_systems = false;
     const Bundle bundle = LoadBundle(a.bundle, lo);
     const Dictionary dict = bundle.Pronunciations();
     const Recognizer recognizer(bundle.recognition, bundle.Bigram(), dict, a.recognizer);
-    load_cpu = ThreadCpuSeconds() - c0;
+    load_cpu = chmm::tools::ThreadCpuSeconds() - c0;
     for (const std::string& id : ids) {
       std::string path = corpus.MediaPath(id);
       if (!a.audio_dir.empty()) {
@@ -205,16 +191,16 @@ int Run(const Args& a) {
         }
       }
       const std::vector<float> pcm = media::DecodeAudio(path, 16000);
-      const double c1 = ThreadCpuSeconds();
+      const double c1 = chmm::tools::ThreadCpuSeconds();
       int64_t frames = 0;
       const std::vector<float> mfcc = ComputeMfcc(MfccOptions(), pcm.data(), pcm.size(), &frames);
       if (frames < 1) throw std::runtime_error(path + ": too short for one 25 ms frame");
       const Eigen::MatrixXf audio =
           Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
               mfcc.data(), frames, bundle.recognition.audio_dim);
-      const double c2 = ThreadCpuSeconds();
+      const double c2 = chmm::tools::ThreadCpuSeconds();
       const Recognition rec = recognizer.Recognize(audio);
-      const double c3 = ThreadCpuSeconds();
+      const double c3 = chmm::tools::ThreadCpuSeconds();
       if (!rec.ok) throw std::runtime_error(path + ": no recognition path");
       mfcc_cpu += c2 - c1;
       recognition_cpu += c3 - c2;
@@ -270,16 +256,16 @@ int Run(const Args& a) {
     } else {
       js << "  \"hypotheses\": " << JsonString(a.hypotheses) << ",\n";
     }
-    js << "  \"phone_error_rate\": " << Num(total.Rate()) << ",\n";
+    js << "  \"phone_error_rate\": " << chmm::tools::JsonNumber(total.Rate()) << ",\n";
     js << "  \"phone_errors\": {\"reference\": " << total.reference
        << ", \"substitutions\": " << total.substitutions << ", \"deletions\": " << total.deletions
        << ", \"insertions\": " << total.insertions << "},\n";
     if (timed) {
-      js << "  \"audio_seconds\": " << Num(audio_seconds) << ",\n";
-      js << "  \"recognition_cpu_seconds\": " << Num(recognition_cpu) << ",\n";
-      js << "  \"x_real_time\": " << Num(x_real_time) << ",\n";
-      js << "  \"load_cpu_seconds\": " << Num(load_cpu) << ",\n";
-      js << "  \"mfcc_cpu_seconds\": " << Num(mfcc_cpu) << ",\n";
+      js << "  \"audio_seconds\": " << chmm::tools::JsonNumber(audio_seconds) << ",\n";
+      js << "  \"recognition_cpu_seconds\": " << chmm::tools::JsonNumber(recognition_cpu) << ",\n";
+      js << "  \"x_real_time\": " << chmm::tools::JsonNumber(x_real_time) << ",\n";
+      js << "  \"load_cpu_seconds\": " << chmm::tools::JsonNumber(load_cpu) << ",\n";
+      js << "  \"mfcc_cpu_seconds\": " << chmm::tools::JsonNumber(mfcc_cpu) << ",\n";
     }
     js << "  \"per_sentence\": [";
     for (size_t i = 0; i < scores.size(); ++i) {

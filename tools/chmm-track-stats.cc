@@ -78,12 +78,6 @@ struct Stats {
   }
 };
 
-double ThreadCpuSeconds() {
-  timespec ts;
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) + ts.tv_nsec * 1e-9;
-}
-
 // The file's frames are decoded by another thread; the tracker runs on this one.
 Stats TrackFile(const std::string& path, chmm::MouthTracker& tracker, bool verbose) {
   tracker.Reset();
@@ -93,11 +87,11 @@ Stats TrackFile(const std::string& path, chmm::MouthTracker& tracker, bool verbo
   chmm::PointF prev;
   chmm::media::ForEachVideoFrame(path, [&](const chmm::media::VideoFrame& f) {
     const auto t0 = std::chrono::steady_clock::now();
-    const double c0 = ThreadCpuSeconds();
+    const double c0 = chmm::tools::ThreadCpuSeconds();
     const chmm::MouthObservation o =
         tracker.Track(chmm::ImageView::Rgb(f.rgb.data(), f.width, f.height, f.width * 3), f.pts_ns);
     s.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    s.cpu_seconds += ThreadCpuSeconds() - c0;
+    s.cpu_seconds += chmm::tools::ThreadCpuSeconds() - c0;
     s.frames++;
     if (o.found) s.found++;
     if (o.held) s.held++;

@@ -1,7 +1,11 @@
 // Small pieces the command-line tools share.
 #pragma once
 
+#include <time.h>
+
 #include <cerrno>
+#include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <sstream>
 #include <stdexcept>
@@ -12,6 +16,22 @@
 #include "chmm/recognizer.h"
 
 namespace chmm::tools {
+
+// The calling thread's CPU time in seconds (CLOCK_THREAD_CPUTIME_ID), for timing one step of a
+// tool apart from its start-up and from other threads.
+inline double ThreadCpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// A number for the tools' JSON: 4 decimals, or null when it is not finite (JSON has no NaN).
+inline std::string JsonNumber(double v) {
+  if (!std::isfinite(v)) return "null";
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.4f", v);
+  return buf;
+}
 
 // A whole number from lo to hi written in full (no sign of other text after it, not empty).
 inline bool ParseInt(const char* s, int lo, int hi, int* out) {
